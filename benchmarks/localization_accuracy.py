@@ -1,0 +1,75 @@
+"""Localization accuracy and fit quality on rendered scenes with known truth, and the fit
+quality of the real scenes. Prints the figures the README quotes. Run:
+
+    python benchmarks/localization_accuracy.py [--scenes 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from service.config import LocalizationConfig
+from service.errors import BinNotFoundError
+from service.geometry import rotation_angle_rad, rotation_z
+from service.localization import localize_bin
+from service.pipeline import fuse_views
+from service.scene import load_scene
+from training.render import render_bin_scene
+
+REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
+ACCEPT_ALL = LocalizationConfig(min_fit_quality=0.0)
+
+
+def pose_error(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
+    """(mm, degrees), modulo the bin's 180-degree symmetry."""
+    errors = []
+    for turns in (0, 1):
+        R_true = T_true[:3, :3] @ rotation_z(np.pi * turns)
+        errors.append((1000 * float(np.linalg.norm(T[:3, 3] - T_true[:3, 3])),
+                       float(np.degrees(rotation_angle_rad(T[:3, :3], R_true)))))
+    return min(errors, key=lambda e: e[1])
+
+
+def fit(scene, size, config=ACCEPT_ALL):
+    cloud = fuse_views(scene.views, 4.0)
+    return localize_bin(cloud.points, cloud.view_ids, scene.views, size, config)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", type=int, default=20, help="rendered scenes (default 20)")
+    args = parser.parse_args()
+
+    errors, worst_parts, low_height = [], [], []
+    for seed in range(args.scenes):
+        rendered = render_bin_scene(seed, world_is_camera=seed % 2 == 0)
+        result = fit(rendered.scene, rendered.scene.bin_size_m)
+        mm, deg = pose_error(result.T_world_bin, rendered.T_world_bin)
+        errors.append((mm, deg))
+        worst_parts.append(result.fit_quality)
+        try:
+            wrong = fit(rendered.scene, (0.6, 0.4, 0.12))
+            low_height.append(wrong.part_quality.get("floor", float("nan")))
+        except BinNotFoundError:
+            low_height.append(0.0)
+    mm, deg = np.array(errors).T
+    print(f"rendered, {args.scenes} random cameras (tilt <= 30 deg, 0.8-1.5 m, noise): "
+          f"error median {np.median(mm):.2f} mm / {np.median(deg):.3f} deg, "
+          f"max {mm.max():.2f} mm / {deg.max():.3f} deg; worst part quality min "
+          f"{min(worst_parts):.2f}")
+    print(f"rendered, height given 0.12 m for a 0.23 m bin: floor part quality max "
+          f"{max(low_height):.2f}")
+    for name in ("arc-twocam", "arc-suction"):
+        if (REALDATA / name).is_dir():
+            scene = load_scene(REALDATA / name)
+            result = fit(scene, scene.bin_size_m)
+            parts = ", ".join(f"{k} {v:.2f}" for k, v in result.part_quality.items())
+            print(f"{name}: fit quality {result.fit_quality:.2f} ({parts}), size "
+                  f"{' x '.join(f'{s:.3f}' for s in result.size_m)} m")
+
+
+if __name__ == "__main__":
+    main()

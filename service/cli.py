@@ -1,0 +1,173 @@
+"""`graspd` command line: one program, one subcommand per job."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from service.config import LocalizationConfig, PipelineConfig
+from service.errors import BinNotFoundError, SceneError
+
+EXIT_BAD_SCENE = 2
+EXIT_BIN_NOT_FOUND = 3
+
+
+def sample_scene_dir() -> Path:
+    """The bundled sample scene (a rendered bin, size given)."""
+    return Path(str(resources.files("service") / "samples" / "bin-scene"))
+
+
+def _preprocess_parser(sub: argparse._SubParsersAction) -> None:
+    defaults = PipelineConfig()
+    p = sub.add_parser(
+        "preprocess",
+        help="localize the bin and turn a scene into the bin-frame cloud the models read",
+        description=(
+            "Read a scene folder (scene format v1: scene.json plus colour and depth images), "
+            "localize the bin, crop, downsample, filter and estimate normals in the bin frame, "
+            "and sample the network inputs. Prints the bin pose, fit quality, bin size, point "
+            "counts and milliseconds per stage. Exit status: 0 ok, 2 malformed scene, "
+            "3 bin not found."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "scene",
+        nargs="?",
+        type=Path,
+        default=None,
+        help="scene folder (default: the bundled sample scene)",
+    )
+    p.add_argument("--out", type=Path, help="write the bin-frame cloud (colours, normals) as PLY")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.add_argument("--seed", type=int, default=defaults.seed, help="seed of the point sampling")
+    p.add_argument(
+        "--num-points",
+        type=int,
+        default=defaults.num_points,
+        help="points sampled for the networks",
+    )
+    p.add_argument(
+        "--min-fit-quality",
+        type=float,
+        default=defaults.localization.min_fit_quality,
+        help="least fraction of each visible part of the bin (rim, walls, floor) "
+        "that must lie on the data",
+    )
+    p.set_defaults(run=_run_preprocess)
+
+
+def _run_preprocess(args: argparse.Namespace) -> int:
+    from service.pipeline import preprocess
+    from service.scene import load_scene
+
+    config = PipelineConfig(
+        seed=args.seed,
+        num_points=args.num_points,
+        localization=LocalizationConfig(min_fit_quality=args.min_fit_quality),
+    )
+    folder = args.scene or sample_scene_dir()
+    try:
+        scene = load_scene(folder)
+        result = preprocess(scene, config)
+    except SceneError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_SCENE
+    except BinNotFoundError as exc:
+        print(f"error: {folder}: {exc}", file=sys.stderr)
+        return EXIT_BIN_NOT_FOUND
+    if args.out:
+        _write_ply(args.out, result)
+    summary = _summary(folder, result)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(_text(summary))
+    return 0
+
+
+def _summary(folder: Path, result) -> dict:
+    fit = result.bin_fit
+    return {
+        "scene": str(folder),
+        "T_world_bin": np.round(result.T_world_bin, 6).tolist(),
+        "fit_quality": None if fit is None else round(fit.fit_quality, 4),
+        "part_quality": None
+        if fit is None
+        else {k: round(v, 4) for k, v in fit.part_quality.items()},
+        "fit_rmse_m": None if fit is None or not np.isfinite(fit.rmse_m) else round(fit.rmse_m, 5),
+        "bin_size_m": [round(v, 4) for v in result.bin_size_m],
+        "bin_size_measured": [False, False, False] if fit is None else list(fit.measured),
+        "localized": fit is not None,
+        "num_points": result.num_points,
+        "sampled_points": len(result.sample),
+        "sampled_with_replacement": result.sampled_with_replacement,
+        "timings_ms": {k: round(v, 1) for k, v in result.timings_ms.items()},
+        "warnings": result.warnings,
+    }
+
+
+def _text(s: dict) -> str:
+    T = np.array(s["T_world_bin"])
+    size = " x ".join(f"{v:.3f}" for v in s["bin_size_m"])
+    measured = [
+        n for n, m in zip(("length", "width", "height"), s["bin_size_measured"], strict=True) if m
+    ]
+    lines = [f"scene      {s['scene']}"]
+    if s["localized"]:
+        parts = ", ".join(f"{k} {v:.2f}" for k, v in s["part_quality"].items())
+        lines.append(
+            f"bin fit    quality {s['fit_quality']:.2f} ({parts}), "
+            f"rmse {1000 * (s['fit_rmse_m'] or float('nan')):.1f} mm"
+        )
+    else:
+        lines.append("bin fit    pose given in scene.json (not localized)")
+    note = f" (measured: {', '.join(measured)})" if measured else ""
+    lines.append(f"bin size   {size} m{note}")
+    lines.append("T_world_bin")
+    lines += ["  " + " ".join(f"{v:9.4f}" for v in row) for row in T]
+    lines.append(
+        "points     "
+        + ", ".join(f"{k} {v}" for k, v in s["num_points"].items())
+        + f", sampled {s['sampled_points']}"
+        + (" (with replacement)" if s["sampled_with_replacement"] else "")
+    )
+    lines.append("ms         " + ", ".join(f"{k} {v:.0f}" for k, v in s["timings_ms"].items()))
+    lines += [f"warning    {w}" for w in s["warnings"]]
+    return "\n".join(lines)
+
+
+def _write_ply(path: Path, result) -> None:
+    import open3d as o3d
+
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(result.points_bin.astype(float)))
+    cloud.colors = o3d.utility.Vector3dVector(result.colors.astype(float))
+    cloud.normals = o3d.utility.Vector3dVector(result.normals_bin.astype(float))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not o3d.io.write_point_cloud(str(path), cloud):
+        raise SystemExit(f"error: could not write {path}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="graspd",
+        description="Grasp detection for bin picking: RGB-D scenes in, bin-frame clouds "
+        "(and, with the models, ranked grasps) out.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    _preprocess_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,47 @@
+"""Pipeline settings in one validated model; defaults follow the paper where it gives a value."""
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class LocalizationConfig(BaseModel):
+    """Bin localization: coarse rim search, then ICP of a rim-and-walls model."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    coarse_voxel_m: float = Field(0.01, gt=0, description="voxel of the coarse search cloud")
+    fine_voxel_m: float = Field(0.006, gt=0, description="voxel of the cloud ICP fits to")
+    rim_width_m: float = Field(0.01, gt=0, description="rim band modelled outside the opening")
+    inlier_m: float = Field(0.01, gt=0, description="a model point this close to data matches")
+    min_fit_quality: float = Field(
+        0.25,
+        ge=0,
+        le=1,
+        description="least fraction of visible model points on the data, for each part of the "
+        "bin seen (rim, walls, floor); below it: bin not found",
+    )
+
+
+class PipelineConfig(BaseModel):
+    """Scene -> bin-frame cloud -> features."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    max_range_m: float = Field(4.0, gt=0, description="depth readings beyond this are dropped")
+    crop_margin_m: float = Field(
+        0.005,
+        ge=0,
+        description="kept points stay this far inside the walls; the floor is kept to this far "
+        "below",
+    )
+    crop_above_rim_m: float = Field(
+        0.05, ge=0, description="kept points may stand this far above the rim"
+    )
+    voxel_m: float = Field(0.002, gt=0, description="voxel downsampling (paper: 2 mm)")
+    outlier_neighbors: int = Field(20, ge=1, description="statistical outlier removal: neighbours")
+    outlier_std_ratio: float = Field(
+        2.0, gt=0, description="statistical outlier removal: std ratio"
+    )
+    normal_radius_m: float = Field(0.05, gt=0, description="normal neighbourhood (paper: 5 cm)")
+    num_points: int = Field(8192, ge=1, description="points sampled for the networks (paper: 8192)")
+    seed: int = Field(0, description="seed of the point sampling")
+    localization: LocalizationConfig = LocalizationConfig()

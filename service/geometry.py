@@ -1,0 +1,64 @@
+"""Pure rigid-body helpers. Points are (N, 3) float arrays in metres; transforms are 4x4 `T_a_b`
+mapping coordinates in frame b to frame a."""
+
+import numpy as np
+
+
+def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
+    """Points (N, 3) in frame b -> frame a."""
+    return rotate_vectors(T_a_b, points_b) + T_a_b[:3, 3]
+
+
+def rotate_vectors(T_a_b: np.ndarray, vectors_b: np.ndarray) -> np.ndarray:
+    """Directions (N, 3) in frame b -> frame a (rotation only).
+
+    einsum rather than a matrix product: a BLAS call on N x 3 data wakes BLAS threads that
+    then compete with open3d's for the cores (measured: the outlier stage ran 1.6x slower).
+    """
+    return np.einsum("ij,kj->ik", vectors_b, T_a_b[:3, :3])
+
+
+def along(vectors: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """(N,) components of (N, 3) vectors along a (3,) direction (no BLAS, see rotate_vectors)."""
+    return np.einsum("ij,j->i", vectors, axis)
+
+
+def invert(T_a_b: np.ndarray) -> np.ndarray:
+    """T_a_b -> T_b_a for a rigid transform."""
+    R, t = T_a_b[:3, :3], T_a_b[:3, 3]
+    T = np.eye(4)
+    T[:3, :3] = R.T
+    T[:3, 3] = -R.T @ t
+    return T
+
+
+def make_transform(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """4x4 from a 3x3 rotation and a translation (3,)."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def rotation_z(angle_rad: float) -> np.ndarray:
+    """3x3 rotation about z by `angle_rad`."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rotation_angle_rad(R_a: np.ndarray, R_b: np.ndarray) -> float:
+    """Angle (radians) of the relative rotation between two 3x3 rotations."""
+    cos = (np.trace(R_a.T @ R_b) - 1.0) / 2.0
+    return float(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def is_rigid(T: np.ndarray, tol: float = 1e-3) -> bool:
+    """True for a finite 4x4 with an orthonormal, right-handed rotation and last row [0 0 0 1]."""
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        return False
+    R = T[:3, :3]
+    return (
+        np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=tol)
+        and np.allclose(R.T @ R, np.eye(3), atol=tol)
+        and np.linalg.det(R) > 0
+    )

@@ -1,0 +1,169 @@
+"""Point-cloud primitives: voxel downsampling, outlier removal, normals. Arrays in, arrays out.
+
+Points are (N, 3) float arrays in metres, colours (N, 3) float in 0..1, normals (N, 3) unit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+import scipy.fft
+
+MAX_NORMAL_GRID_CELLS = 4_000_000
+"""Above this many grid cells (large extents), `estimate_normals` coarsens its cells."""
+
+
+@dataclass(frozen=True)
+class Voxelized:
+    """Result of `voxel_downsample`: one point per occupied voxel."""
+
+    points: np.ndarray
+    """(M, 3) mean position of the points in each voxel."""
+    colors: np.ndarray | None
+    """(M, 3) mean colour, or None."""
+    view_ids: np.ndarray | None
+    """(M,) int: the view of the first input point in the voxel, or None."""
+
+
+def voxel_downsample(
+    points: np.ndarray,
+    voxel_m: float,
+    colors: np.ndarray | None = None,
+    view_ids: np.ndarray | None = None,
+) -> Voxelized:
+    """Average points (and colours) per cubic voxel of side `voxel_m`; keep a view id per voxel."""
+    if len(points) == 0:
+        return Voxelized(
+            points[:0],
+            None if colors is None else colors[:0],
+            None if view_ids is None else view_ids[:0],
+        )
+    inverse, first, counts = _voxel_groups(points, voxel_m)
+    means = _group_mean(points, inverse, counts)
+    return Voxelized(
+        points=means,
+        colors=None if colors is None else _group_mean(colors, inverse, counts),
+        view_ids=None if view_ids is None else view_ids[first],
+    )
+
+
+def _voxel_groups(points: np.ndarray, cell_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    keys = np.floor(points / cell_m).astype(np.int64)
+    keys -= keys.min(axis=0)
+    dims = keys.max(axis=0) + 1
+    linear = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
+    _, first, inverse, counts = np.unique(
+        linear, return_index=True, return_inverse=True, return_counts=True
+    )
+    return inverse, first, counts
+
+
+def _group_mean(values: np.ndarray, inverse: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    sums = np.stack(
+        [np.bincount(inverse, weights=values[:, j], minlength=len(counts)) for j in range(3)],
+        axis=1,
+    )
+    return (sums / counts[:, None]).astype(values.dtype)
+
+
+def statistical_outlier_mask(
+    points: np.ndarray, neighbors: int = 20, std_ratio: float = 2.0
+) -> np.ndarray:
+    """(N,) bool, True for inliers: mean distance to the `neighbors` nearest points is within
+    `std_ratio` standard deviations of the cloud's average (as open3d's statistical filter)."""
+    mask = np.zeros(len(points), dtype=bool)
+    if len(points) <= neighbors:
+        mask[:] = True
+        return mask
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    _, kept = cloud.remove_statistical_outlier(nb_neighbors=neighbors, std_ratio=std_ratio)
+    mask[np.asarray(kept, dtype=np.int64)] = True
+    return mask
+
+
+def estimate_normals(
+    points: np.ndarray,
+    radius_m: float = 0.05,
+    cell_m: float = 0.01,
+    viewpoints: np.ndarray | None = None,
+) -> np.ndarray:
+    """(N, 3) unit normals from the covariance of all points within `radius_m`.
+
+    The neighbourhood of a point is every point in the `cell_m` grid cells whose centres lie
+    within `radius_m` of its own cell's centre: the moments of each cell are summed over a
+    ball of cells with one FFT convolution, so the cost does not grow with the radius (a
+    direct radius search at 2 mm density and 5 cm takes seconds). Clouds too large for
+    MAX_NORMAL_GRID_CELLS get coarser cells. Normals face `viewpoints`
+    ((3,) or (N, 3)), i.e. out of the surface towards the camera that saw it; else +z.
+    """
+    if len(points) == 0:
+        return np.zeros((0, 3))
+    origin = points.min(axis=0)
+    extent = points.max(axis=0) - origin + 2 * radius_m
+    cell_m = max(cell_m, float(np.cbrt(np.prod(extent) / MAX_NORMAL_GRID_CELLS)))
+    r_cells = int(np.floor(radius_m / cell_m + 1e-9))
+    rel = points - origin
+    cells = np.floor(rel / cell_m).astype(np.int64)
+    dims = cells.max(axis=0) + 1
+    linear = np.ravel_multi_index(cells.T, dims)
+    occupied, inverse = np.unique(linear, return_inverse=True)
+
+    # Moments per cell: count, sum of coordinates, sum of their products (10 channels).
+    x, y, z = rel.T
+    channels = [np.ones_like(x), x, y, z, x * x, x * y, x * z, y * y, y * z, z * z]
+    per_cell = np.stack(
+        [np.bincount(inverse, weights=c, minlength=len(occupied)) for c in channels], axis=0
+    )
+
+    # Sum them over a ball of cells: FFT convolution on a padded dense grid.
+    shape = tuple(int(d) + 2 * r_cells for d in dims)
+    grid = np.zeros((10, *shape))
+    index = np.unravel_index(occupied, dims)
+    padded = tuple(i + r_cells for i in index)
+    grid[(slice(None), *padded)] = per_cell
+    offsets = np.arange(-r_cells, r_cells + 1)
+    ox, oy, oz = np.meshgrid(offsets, offsets, offsets, indexing="ij")
+    ball = (ox**2 + oy**2 + oz**2 <= r_cells**2).astype(float)
+    kernel = np.zeros(shape)
+    kernel[np.ix_(offsets % shape[0], offsets % shape[1], offsets % shape[2])] = ball
+    kernel_f = scipy.fft.rfftn(kernel, workers=-1)
+    grid_f = scipy.fft.rfftn(grid, axes=(1, 2, 3), workers=-1)
+    summed = scipy.fft.irfftn(grid_f * kernel_f, s=shape, axes=(1, 2, 3), workers=-1)
+    m = summed[(slice(None), *padded)]
+
+    n = np.maximum(m[0], 1.0)
+    mean = m[1:4] / n
+    sxx, sxy, sxz, syy, syz, szz = m[4:10] / n
+    cov = np.empty((len(occupied), 3, 3))
+    cov[:, 0, 0] = sxx - mean[0] * mean[0]
+    cov[:, 0, 1] = cov[:, 1, 0] = sxy - mean[0] * mean[1]
+    cov[:, 0, 2] = cov[:, 2, 0] = sxz - mean[0] * mean[2]
+    cov[:, 1, 1] = syy - mean[1] * mean[1]
+    cov[:, 1, 2] = cov[:, 2, 1] = syz - mean[1] * mean[2]
+    cov[:, 2, 2] = szz - mean[2] * mean[2]
+    _, vectors = np.linalg.eigh(cov)
+    normals = vectors[:, :, 0][inverse]
+    return orient_normals(points, normals, viewpoints)
+
+
+def orient_normals(
+    points: np.ndarray, normals: np.ndarray, viewpoints: np.ndarray | None
+) -> np.ndarray:
+    """Flip normals to face their viewpoints ((3,) or (N, 3)); without one, to face +z."""
+    if viewpoints is None:
+        facing = normals[:, 2]
+    else:
+        facing = np.einsum("ij,ij->i", normals, np.broadcast_to(viewpoints, points.shape) - points)
+    return np.where(facing[:, None] < 0, -normals, normals)
+
+
+def nearby_normals(
+    points: np.ndarray, radius_m: float, max_nn: int, viewpoint: np.ndarray | None = None
+) -> np.ndarray:
+    """(N, 3) normals from at most `max_nn` neighbours within `radius_m` (open3d), for coarse
+    clouds where speed matters more than a fixed neighbourhood."""
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius_m, max_nn))
+    return orient_normals(points, np.asarray(cloud.normals), viewpoint)

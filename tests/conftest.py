@@ -1,0 +1,40 @@
+"""Shared fixtures: rendered scenes (cached per session) and the real scenes in ../shared."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from training.render import RenderedScene, render_bin_scene
+
+REALDATA = Path(
+    os.environ.get("GRASPD_REALDATA", Path(__file__).resolve().parents[2] / "shared" / "realdata")
+)
+
+
+@pytest.fixture(scope="session")
+def realdata() -> Path:
+    """The real RGB-D scenes; in CI they must be there, elsewhere their tests are skipped."""
+    if not REALDATA.is_dir():
+        if os.environ.get("CI"):
+            pytest.fail(f"real scenes not found at {REALDATA} (set GRASPD_REALDATA)")
+        pytest.skip(f"real scenes not found at {REALDATA}")
+    return REALDATA
+
+
+_rendered: dict[tuple, RenderedScene] = {}
+
+
+@pytest.fixture(scope="session")
+def rendered():
+    """`rendered(seed, **kwargs)`: a cached rendered bin scene."""
+
+    def get(seed: int, **kwargs) -> RenderedScene:
+        key = (seed, tuple(sorted(kwargs.items())))
+        if key not in _rendered:
+            _rendered[key] = render_bin_scene(seed, **kwargs)
+        return _rendered[key]
+
+    return get

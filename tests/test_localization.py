@@ -1,0 +1,93 @@
+"""Bin localization on rendered scenes with known truth: accuracy, measurement, clear refusals."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.errors import BinNotFoundError
+from service.geometry import rotation_angle_rad, rotation_z
+from service.localization import localize_bin
+from service.pipeline import fuse_views
+from training.render import BinGeometry
+
+
+def pose_error(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
+    """(metres, degrees) between two bin poses, modulo the bin's 180-degree symmetry."""
+    errors = []
+    for turns in (0, 1):
+        R_true = T_true[:3, :3] @ rotation_z(np.pi * turns)
+        errors.append(
+            (
+                float(np.linalg.norm(T[:3, 3] - T_true[:3, 3])),
+                float(np.degrees(rotation_angle_rad(T[:3, :3], R_true))),
+            )
+        )
+    return min(errors, key=lambda e: e[1])
+
+
+def localize(rendered_scene, size=None):
+    scene = rendered_scene.scene
+    cloud = fuse_views(scene.views, 4.0)
+    return localize_bin(
+        cloud.points, cloud.view_ids, scene.views, scene.bin_size_m if size is None else size
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(20))
+def test_localization_accuracy_over_random_cameras(rendered, seed):
+    """Cameras tilted up to 30 degrees, 0.8-1.5 m away, structured-light noise and dropouts;
+    even seeds give no extrinsics (world = camera frame)."""
+    r = rendered(seed, world_is_camera=seed % 2 == 0)
+    fit = localize(r)
+    metres, degrees = pose_error(fit.T_world_bin, r.T_world_bin)
+    assert metres <= 0.003 and degrees <= 0.5, (metres, degrees)
+    assert fit.fit_quality > 0.8
+    z = fit.T_world_bin[:3, 2]
+    assert z @ r.T_world_bin[:3, 2] > 0.99  # up, out of the bin
+
+
+def test_bin_frame_convention(rendered):
+    fit = localize(rendered(3))
+    R = fit.T_world_bin[:3, :3]
+    np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-9)
+    assert np.linalg.det(R) > 0
+    assert R[0, 0] >= 0  # x chosen along world +x, fixing the 180-degree symmetry
+
+
+@pytest.mark.parametrize("seed", [1, 4])
+def test_unknown_size_is_measured(rendered, seed):
+    r = rendered(seed)
+    fit = localize(r, size=(None, None, None))
+    assert fit.measured == (True, True, True)
+    np.testing.assert_allclose(fit.size_m, (0.6, 0.4, 0.23), atol=0.01)
+    metres, degrees = pose_error(fit.T_world_bin, r.T_world_bin)
+    assert metres <= 0.006 and degrees <= 0.5
+
+
+def test_other_bin_geometry(rendered):
+    geometry = BinGeometry(length_m=0.45, width_m=0.3, height_m=0.15, wall_m=0.005)
+    r = rendered(8, geometry=geometry)
+    fit = localize(r)
+    metres, degrees = pose_error(fit.T_world_bin, r.T_world_bin)
+    assert metres <= 0.003 and degrees <= 0.5
+
+
+def test_no_bin_is_a_clear_error(rendered):
+    r = rendered(2, with_bin=False)
+    with pytest.raises(BinNotFoundError, match="bin not found"):
+        localize(r)
+
+
+@pytest.mark.parametrize(
+    "size,expected",
+    [
+        ((0.45, 0.3, 0.23), "the rim found encloses an opening"),
+        ((0.8, 0.55, 0.23), "the rim found encloses an opening"),
+        ((0.6, 0.4, 0.12), "match the data at only"),
+    ],
+)
+def test_wrong_bin_size_is_a_clear_error(rendered, size, expected):
+    with pytest.raises(BinNotFoundError, match=expected):
+        localize(rendered(4), size=size)

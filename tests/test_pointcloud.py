@@ -1,0 +1,54 @@
+"""Point-cloud primitives on clouds whose answer is known."""
+
+import numpy as np
+
+from service.pointcloud import (
+    estimate_normals,
+    orient_normals,
+    statistical_outlier_mask,
+    voxel_downsample,
+)
+
+
+def test_voxel_downsample_averages_points_and_colours():
+    points = np.array([[0.0001, 0.0001, 0.0], [0.0009, 0.0009, 0.0], [0.0051, 0.0, 0.0]])
+    colors = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    result = voxel_downsample(points, 0.002, colors, np.array([1, 0, 2]))
+    order = np.argsort(result.points[:, 0])
+    np.testing.assert_allclose(result.points[order], [[0.0005, 0.0005, 0.0], [0.0051, 0, 0]])
+    np.testing.assert_allclose(result.colors[order], [[0.5, 0.0, 0.5], [0.0, 1.0, 0.0]])
+    assert sorted(result.view_ids.tolist()) == [1, 2]
+
+
+def test_normals_of_a_tilted_plane_and_a_sphere():
+    rng = np.random.default_rng(0)
+    u, v = rng.uniform(-0.2, 0.2, (2, 20000))
+    normal = np.array([0.0, np.sin(0.3), np.cos(0.3)])
+    e1 = np.array([1.0, 0.0, 0.0])
+    e2 = np.cross(normal, e1)
+    plane = u[:, None] * e1 + v[:, None] * e2
+    n = estimate_normals(plane, 0.05, viewpoints=np.array([0.0, 0.0, 2.0]))
+    assert np.degrees(np.arccos(np.clip(n @ normal, -1, 1))).max() < 1.0
+
+    d = rng.normal(size=(30000, 3))
+    sphere = 0.3 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    n = estimate_normals(sphere, 0.05, viewpoints=sphere * 2)
+    radial = sphere / 0.3
+    assert np.median(np.degrees(np.arccos(np.clip(np.sum(n * radial, 1), -1, 1)))) < 3.0
+
+
+def test_normals_face_their_viewpoint():
+    points = np.zeros((2, 3))
+    normals = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    viewpoints = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]])
+    np.testing.assert_array_equal(orient_normals(points, normals, viewpoints)[:, 2], [1, -1])
+    np.testing.assert_array_equal(orient_normals(points, -normals, None)[:, 2], [1, 1])
+
+
+def test_statistical_outliers_are_removed():
+    rng = np.random.default_rng(1)
+    cloud = np.c_[rng.uniform(0, 0.2, (5000, 2)), np.zeros(5000)]
+    cloud = np.r_[cloud, [[0.1, 0.1, 0.5], [0.5, 0.5, 0.5]]]
+    keep = statistical_outlier_mask(cloud, 20, 2.0)
+    assert not keep[-2:].any()
+    assert keep[:-2].mean() > 0.95

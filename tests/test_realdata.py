@@ -1,0 +1,38 @@
+"""Real SR300 scenes (../shared/realdata): loading, fusion and localization cope with real noise."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from service.pipeline import preprocess
+from service.scene import load_scene
+
+
+def test_arc_twocam_views_load_fuse_and_localize(realdata):
+    folder = realdata / "arc-twocam"
+    scene = load_scene(folder)
+    assert len(scene.views) == 2
+    result = preprocess(scene)
+    reference = np.array(
+        json.loads((folder / "scene.json").read_text())["reference"]["bin_middle_bottom_world"]
+    )
+    T = result.T_world_bin
+    footprint_error = np.linalg.norm(T[:2, 3] - reference[:2])
+    assert footprint_error < 0.05, footprint_error
+    x = T[:3, 0]
+    yaw = np.degrees(np.arctan2(x[1], x[0]))
+    assert min(abs(yaw), 180 - abs(yaw)) < 5.0, yaw
+    # Both views contribute points inside the bin.
+    assert result.num_points["crop"] > 0.6 * result.num_points["points"]
+    assert result.bin_fit.measured == (False, False, True)
+
+
+def test_arc_suction_localizes_a_bin_of_plausible_size(realdata):
+    result = preprocess(load_scene(realdata / "arc-suction"))
+    length, width, height = result.bin_size_m
+    assert 0.3 <= length <= 0.8 and 0.2 <= width <= 0.6 and 0.1 <= height <= 0.4
+    assert result.bin_fit.measured == (True, True, True)
+    assert result.T_world_bin[2, 2] < -0.7  # bin up points back towards the overhead camera
+    assert result.num_points["outliers"] > 8192

@@ -1,0 +1,1 @@
+"""graspd training: scene generation, datasets, model training and evaluation."""
