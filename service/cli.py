@@ -45,6 +45,11 @@ def _preprocess_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", type=Path, help="write the bin-frame cloud (colours, normals) as PLY")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.add_argument(
+        "--overlay",
+        type=Path,
+        help="write a PNG of the first camera's colour image with the fitted bin drawn",
+    )
     p.add_argument("--seed", type=int, default=defaults.seed, help="seed of the point sampling")
     p.add_argument(
         "--num-points",
@@ -59,6 +64,12 @@ def _preprocess_parser(sub: argparse._SubParsersAction) -> None:
         help="least fraction of each visible part of the bin (rim, walls, floor) "
         "that must lie on the data",
     )
+    p.add_argument(
+        "--rim-width",
+        type=float,
+        default=defaults.localization.rim_width_m,
+        help="band (m) just outside the bin's opening where its top edge is looked for",
+    )
     p.set_defaults(run=_run_preprocess)
 
 
@@ -69,7 +80,9 @@ def _run_preprocess(args: argparse.Namespace) -> int:
     config = PipelineConfig(
         seed=args.seed,
         num_points=args.num_points,
-        localization=LocalizationConfig(min_fit_quality=args.min_fit_quality),
+        localization=LocalizationConfig(
+            min_fit_quality=args.min_fit_quality, rim_width_m=args.rim_width
+        ),
     )
     folder = args.scene or sample_scene_dir()
     try:
@@ -83,6 +96,11 @@ def _run_preprocess(args: argparse.Namespace) -> int:
         return EXIT_BIN_NOT_FOUND
     if args.out:
         _write_ply(args.out, result)
+    if args.overlay:
+        from service.draw import draw_bin
+
+        args.overlay.parent.mkdir(parents=True, exist_ok=True)
+        draw_bin(scene.views[0], result.T_world_bin, result.bin_size_m).save(args.overlay)
     summary = _summary(folder, result)
     if args.json:
         print(json.dumps(summary))

@@ -10,10 +10,12 @@ class LocalizationConfig(BaseModel):
 
     coarse_voxel_m: float = Field(0.01, gt=0, description="voxel of the coarse search cloud")
     fine_voxel_m: float = Field(0.006, gt=0, description="voxel of the cloud ICP fits to")
-    rim_width_m: float = Field(0.01, gt=0, description="rim band modelled outside the opening")
+    rim_width_m: float = Field(
+        0.02, gt=0, description="band just outside the opening where the rim's top is looked for"
+    )
     inlier_m: float = Field(0.01, gt=0, description="a model point this close to data matches")
     min_fit_quality: float = Field(
-        0.25,
+        0.3,
         ge=0,
         le=1,
         description="least fraction of visible model points on the data, for each part of the "

@@ -96,11 +96,10 @@ def localize_bin(
     normals = nearby_normals(coarse.points, 0.03, 16, centres[coarse.view_ids])
     up = _up_direction(normals, views)
     yaw_axis = _wall_axis(normals, up)
-    opening = _find_opening(coarse.points, normals, up, yaw_axis, size_hint)
+    opening = _find_opening(coarse.points, up, yaw_axis, size_hint)
 
-    x_axis, y_axis, size, measured, warnings = _bin_axes(
-        opening, up, yaw_axis, size_hint, coarse.points
-    )
+    x_axis, y_axis, size, measured = _bin_axes(opening, up, yaw_axis, size_hint, coarse.points)
+    warnings: list[str] = []
     centre = opening.centre_ab[0] * yaw_axis + opening.centre_ab[1] * np.cross(up, yaw_axis)
     origin = centre + (opening.rim_height - size[2]) * up
     T_world_bin = make_transform(np.stack([x_axis, y_axis, up], axis=1), origin)
@@ -121,6 +120,8 @@ def localize_bin(
 
     parts, rmse, visible = _fit_quality(T_world_bin, size, views, config)
     quality = min(parts.values()) if parts else 0.0
+    if len(views) > 1:
+        warnings += _disagreeing_views(T_world_bin, size, views, config)
     fit = BinFit(
         T_world_bin=T_world_bin,
         size_m=size,
@@ -137,10 +138,13 @@ def localize_bin(
             f"({visible} model points visible)"
         )
     if quality < config.min_fit_quality:
+        worst = min(parts, key=parts.get) if parts else "rim"
+        scores = ", ".join(f"{k} {v:.0%}" for k, v in parts.items())
         raise BinNotFoundError(
-            f"bin not found: a {_size_text(size)} bin's rim and walls match the data at only "
-            f"{quality:.0%} of {visible} visible model points (at least "
-            f"{config.min_fit_quality:.0%} needed); check the bin size and that the rim is in view"
+            f"bin not found: the best fit of a {_size_text(size)} bin leaves its {worst} off the "
+            f"data (share of the visible model on the data: {scores}; at least "
+            f"{config.min_fit_quality:.0%} needed for each); check the bin "
+            f"{'height' if worst == 'floor' else 'size'} and that the rim is in view"
         )
     return fit
 
@@ -148,15 +152,13 @@ def localize_bin(
 def bin_size_in_frame(
     points_world: np.ndarray,
     T_world_bin: np.ndarray,
-    views: list[View],
     size_hint: tuple[float | None, float | None, float | None],
 ) -> tuple[tuple[float, float, float], list[str]]:
-    """Measure the parts of the size left None for a bin whose pose is given."""
+    """Measure the parts of the size left None for a bin whose pose is given (from the rim
+    search, about 1 cm accurate)."""
     coarse = voxel_downsample(points_world[::2], GRID_M)
-    centre = np.mean([v.T_world_camera[:3, 3] for v in views], axis=0)
-    normals = nearby_normals(coarse.points, 0.03, 16, centre)
     up, x_axis = T_world_bin[:3, 2], T_world_bin[:3, 0]
-    opening = _find_opening(coarse.points, normals, up, x_axis, size_hint)
+    opening = _find_opening(coarse.points, up, x_axis, size_hint)
     floor = float(T_world_bin[:3, 3] @ up)
     measured = (opening.size_ab[0], opening.size_ab[1], opening.rim_height - floor)
     size = tuple(
@@ -221,24 +223,24 @@ def _wall_axis(normals: np.ndarray, up: np.ndarray) -> np.ndarray:
 
 def _find_opening(
     points: np.ndarray,
-    normals: np.ndarray,
     up: np.ndarray,
     a: np.ndarray,
     size_hint: tuple[float | None, float | None, float | None],
 ) -> _Opening:
-    """The bin's open top: the highest rim height enclosing a large rectangular free region."""
+    """The bin's open top: the highest rim height enclosing a large rectangular free region
+    that can be a bin of the given length and width."""
     b = np.cross(up, a)
     s, t, h = along(points, a), along(points, b), along(points, up)
+    far = (np.abs(s - np.median(s)) > 5) | (np.abs(t - np.median(t)) > 5)
+    if far.any():
+        s, t, h = s[~far], t[~far], h[~far]
     lo = np.array([s.min(), t.min()]) - 3 * GRID_M
     ij = np.floor((np.stack([s, t], axis=1) - lo) / GRID_M).astype(np.int64)
-    shape = tuple(ij.max(axis=0) + 4)
-    if shape[0] * shape[1] > 4_000_000:
-        keep = (np.abs(s - np.median(s)) < 5) & (np.abs(t - np.median(t)) < 5)
-        return _find_opening(points[keep], normals[keep], up, a, size_hint)
-    top = np.full(shape, -np.inf)
+    top = np.full(tuple(ij.max(axis=0) + 4), -np.inf)
     np.maximum.at(top, (ij[:, 0], ij[:, 1]), h)
     has_data = ndimage.binary_closing(np.isfinite(top), iterations=2, border_value=0)
 
+    mismatch = None
     for rim in _rim_candidates(top[np.isfinite(top)]):
         blocked = ndimage.binary_dilation(np.isfinite(top) & (top >= rim - 0.015))
         # Opening cuts necks under 8 cm: a gap where the rim leaves the view must not join
@@ -247,16 +249,25 @@ def _find_opening(
         labels, _ = ndimage.label(free)
         best = None
         for index, region in enumerate(ndimage.find_objects(labels), start=1):
-            mask = labels[region] == index
-            if mask.sum() * GRID_M**2 < MIN_OPENING_M2:
+            if (labels[region] == index).sum() * GRID_M**2 < MIN_OPENING_M2:
                 continue
-            opening = _opening_from_region(labels, index, region, blocked, has_data, lo, rim)
-            if opening is not None and (
-                best is None or np.prod(opening.size_ab) > np.prod(best.size_ab)
-            ):
+            opening = _opening_from_region(labels, index, region, blocked, has_data, top, lo, rim)
+            if opening is None:
+                continue
+            if not any(_orientation_fits(opening.size_ab, opening.open_sides, size_hint)):
+                mismatch = mismatch or opening
+                continue
+            if best is None or np.prod(opening.size_ab) > np.prod(best.size_ab):
                 best = opening
         if best is not None:
             return best
+    if mismatch is not None:
+        given = " x ".join("?" if v is None else f"{v:.3f}" for v in size_hint[:2])
+        raise BinNotFoundError(
+            "bin not found: the rim found encloses an opening of "
+            f"{mismatch.size_ab.max():.3f} x {mismatch.size_ab.min():.3f} m, but the bin given "
+            f"is {given} m (length x width); check the bin size"
+        )
     raise BinNotFoundError(
         "bin not found: no rim encloses an open region (looked for the top edge of walls "
         "around a free space, seen from above)"
@@ -293,11 +304,13 @@ def _opening_from_region(
     region: tuple[slice, slice],
     blocked: np.ndarray,
     known: np.ndarray,
+    top: np.ndarray,
     lo: np.ndarray,
     rim: float,
 ) -> _Opening | None:
     """An opening if the free region is mostly bordered by structure (rather than by the edge
-    of the data) and roughly rectangular.
+    of the data) that ends at this height (else this is a level inside the bin, its walls
+    going on above) and roughly rectangular.
 
     Its sides are the medians, over the region's rows and columns, of where each row or
     column ends, so a leak through a gap in the rim moves them little.
@@ -317,6 +330,9 @@ def _opening_from_region(
         return None
     enclosed = blocked[r0, r1][border]
     if enclosed.mean() < 0.5:
+        return None
+    around = top[r0, r1][ring & (top[r0, r1] >= rim - 0.015)]
+    if np.median(around) > rim + 0.03:
         return None
     lo_ij, hi_ij = np.zeros(2), np.zeros(2)
     for axis in (0, 1):
@@ -346,18 +362,46 @@ def _opening_from_region(
     )
 
 
+def _orientation_fits(
+    size_ab: np.ndarray,
+    open_sides: tuple[bool, bool, bool, bool],
+    size_hint: tuple[float | None, float | None, float | None],
+) -> list[bool]:
+    """For (length along a, length along b): can an opening of `size_ab` be the given bin?
+    A side bounded by the edge of the data may look shorter than it is."""
+    fits = []
+    for swap in (False, True):
+        seen = size_ab[::-1] if swap else size_ab
+        open_axes = (
+            (any(open_sides[2:]), any(open_sides[:2]))
+            if swap
+            else (any(open_sides[:2]), any(open_sides[2:]))
+        )
+        ok = True
+        for given, length, is_open in zip(size_hint[:2], seen, open_axes, strict=True):
+            if given is None:
+                continue
+            tolerance = max(0.04, 0.1 * given)
+            ok &= length <= given + tolerance and (is_open or length >= given - tolerance)
+        fits.append(bool(ok))
+    return fits
+
+
 def _bin_axes(
     opening: _Opening,
     up: np.ndarray,
     a: np.ndarray,
     size_hint: tuple[float | None, float | None, float | None],
     points: np.ndarray,
-):
-    """Bin x/y axes, the size to fit, which parts were measured, warnings."""
+) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float], tuple[bool, bool, bool]]:
+    """Bin x and y axes, the size to fit (given parts, else measured) and which were measured."""
     b = np.cross(up, a)
     sa, sb = opening.size_ab
     L, W, H = size_hint
-    if L is not None and W is not None:
+    fits = _orientation_fits(opening.size_ab, opening.open_sides, size_hint)
+    if fits[0] != fits[1]:
+        swap = fits[1]
+    elif L is not None and W is not None:
         swap = abs(sa - W) + abs(sb - L) < abs(sa - L) + abs(sb - W)
     elif L is not None:
         swap = abs(sb - L) < abs(sa - L)
@@ -365,27 +409,12 @@ def _bin_axes(
         swap = abs(sa - W) < abs(sb - W)
     else:
         swap = sb > sa
-    x_axis, open_x = (b, opening.open_sides[2:]) if swap else (a, opening.open_sides[:2])
+    x_axis = b if swap else a
     measured_x, measured_y = (sb, sa) if swap else (sa, sb)
     world_ref = np.array([1.0, 0.0, 0.0]) if abs(x_axis[0]) > 0.1 else np.array([0.0, 1.0, 0.0])
     if x_axis @ world_ref < 0:
         x_axis = -x_axis
     y_axis = np.cross(up, x_axis)
-    warnings = []
-    for name, given, seen, sides in (
-        ("length", L, measured_x, open_x),
-        ("width", W, measured_y, opening.open_sides[:2] if swap else opening.open_sides[2:]),
-    ):
-        if given is not None and seen < given - max(0.04, 0.1 * given) and not any(sides):
-            raise BinNotFoundError(
-                f"bin not found: the rim found encloses an opening of {measured_x:.3f} x "
-                f"{measured_y:.3f} m, but the bin {name} given is {given:.3f} m"
-            )
-        if given is not None and seen > given + max(0.04, 0.1 * given):
-            raise BinNotFoundError(
-                f"bin not found: the rim found encloses an opening of {measured_x:.3f} x "
-                f"{measured_y:.3f} m, larger than the bin {name} given ({given:.3f} m)"
-            )
     if H is None:
         s, t, h = along(points, a), along(points, b), along(points, up)
         inside = (np.abs(s - opening.centre_ab[0]) < opening.size_ab[0] / 2 - 0.03) & (
@@ -397,7 +426,7 @@ def _bin_axes(
         height = H
     size = (L if L is not None else measured_x, W if W is not None else measured_y, height)
     measured = (L is None, W is None, H is None)
-    return x_axis, y_axis, tuple(float(v) for v in size), measured, warnings
+    return x_axis, y_axis, tuple(float(v) for v in size), measured
 
 
 RIM, WALL, FLOOR = 0, 1, 2
@@ -414,6 +443,14 @@ class BinModel:
     """(M, 3) unit normals, pointing out of the surface into the bin (or up)."""
     part: np.ndarray
     """(M,) RIM, WALL or FLOOR."""
+    station: np.ndarray
+    """(M,) int: rim points at the same place along the opening's edge share a station
+    (-1 off the rim)."""
+
+
+RIM_RINGS = 4
+"""Rings sampling the rim's top across its band: the rim is found at a station when any
+ring is, so a thin rim and a wide one both count as there."""
 
 
 def bin_model(
@@ -422,22 +459,27 @@ def bin_model(
     spacing_m: float = 0.01,
     with_floor: bool = False,
 ) -> BinModel:
-    """The rim's top band just outside the opening, the top WALL_BAND_M of the inner walls
-    and, `with_floor`, the inner floor. Only the top of the walls: lower down, walls of real
-    totes slope and parts hide them."""
+    """The band of `rim_width_m` just outside the opening at the rim's height, the top
+    WALL_BAND_M of the inner walls and, `with_floor`, the inner floor. Only the top of the
+    walls: lower down, walls of real totes slope and parts hide them."""
     L, W, H = size
-    points, normals, parts = [], [], []
+    points, normals, parts, stations = [], [], [], []
 
-    def add(p: np.ndarray, normal: tuple[float, float, float], part: int) -> None:
+    def add(
+        p: np.ndarray,
+        normal: tuple[float, float, float],
+        part: int,
+        station: np.ndarray | None = None,
+    ) -> None:
         points.append(p)
         normals.append(np.tile(normal, (len(p), 1)))
         parts.append(np.full(len(p), part))
+        stations.append(np.full(len(p), -1) if station is None else station)
 
-    xs = np.arange(-L / 2 - rim_width_m, L / 2 + rim_width_m + 1e-9, spacing_m)
-    ys = np.arange(-W / 2 - rim_width_m, W / 2 + rim_width_m + 1e-9, spacing_m)
-    gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    band = (np.abs(gx) > L / 2) | (np.abs(gy) > W / 2)
-    add(np.stack([gx[band], gy[band], np.full(band.sum(), H)], axis=1), (0.0, 0.0, 1.0), RIM)
+    for k in range(RIM_RINGS):
+        offset = (k + 0.5) / RIM_RINGS * rim_width_m
+        ring = _ring(L / 2 + offset, W / 2 + offset, H, L, W, spacing_m)
+        add(ring, (0.0, 0.0, 1.0), RIM, np.arange(len(ring)))
     zs = np.arange(H - min(WALL_BAND_M, 0.75 * H), H - spacing_m / 2, spacing_m)
     for axis, half, other in ((0, L / 2, W / 2), (1, W / 2, L / 2)):
         ga, gz = np.meshgrid(np.arange(-other, other + 1e-9, spacing_m), zs, indexing="ij")
@@ -450,9 +492,36 @@ def bin_model(
             normal[axis] = -sign
             add(wall, tuple(normal), WALL)
     if with_floor:
-        inner = (np.abs(gx) < L / 2 - 0.02) & (np.abs(gy) < W / 2 - 0.02)
-        add(np.stack([gx[inner], gy[inner], np.zeros(inner.sum())], axis=1), (0.0, 0.0, 1.0), FLOOR)
-    return BinModel(np.concatenate(points), np.concatenate(normals), np.concatenate(parts))
+        gx, gy = np.meshgrid(
+            np.arange(-L / 2 + 0.02, L / 2 - 0.02, spacing_m),
+            np.arange(-W / 2 + 0.02, W / 2 - 0.02, spacing_m),
+            indexing="ij",
+        )
+        add(np.c_[gx.ravel(), gy.ravel(), np.zeros(gx.size)], (0.0, 0.0, 1.0), FLOOR)
+    return BinModel(
+        np.concatenate(points),
+        np.concatenate(normals),
+        np.concatenate(parts),
+        np.concatenate(stations),
+    )
+
+
+def _ring(
+    half_x: float, half_y: float, z: float, length: float, width: float, spacing_m: float
+) -> np.ndarray:
+    """(M, 3) points around the rectangle |x| = half_x, |y| = half_y at height z; the count
+    per side depends on (length, width) only, so rings of one bin line up point by point."""
+    xs = np.linspace(-half_x, half_x, max(round(length / spacing_m), 2), endpoint=False)
+    ys = np.linspace(-half_y, half_y, max(round(width / spacing_m), 2), endpoint=False)
+    outline = np.concatenate(
+        [
+            np.c_[xs, np.full_like(xs, -half_y)],
+            np.c_[-xs, np.full_like(xs, half_y)],
+            np.c_[np.full_like(ys, half_x), ys],
+            np.c_[np.full_like(ys, -half_x), -ys],
+        ]
+    )
+    return np.c_[outline, np.full(len(outline), z)]
 
 
 def _near_model(
@@ -569,6 +638,26 @@ def _measure_walls(
     return T, tuple(float(v) for v in new), warnings
 
 
+def _disagreeing_views(
+    T_world_bin: np.ndarray,
+    size: tuple[float, float, float],
+    views: list[View],
+    config: LocalizationConfig,
+) -> list[str]:
+    """A warning for each view whose own depth image disagrees with the fused fit: with
+    several cameras, usually a sign that its extrinsic calibration is off."""
+    warnings = []
+    for i, view in enumerate(views):
+        parts, _, _ = _fit_quality(T_world_bin, size, [view], config)
+        if parts and min(parts.values()) < config.min_fit_quality:
+            scores = ", ".join(f"{k} {v:.0%}" for k, v in parts.items())
+            warnings.append(
+                f"the views disagree: view {i}'s own depth image puts only {scores} of the "
+                "visible bin model on its data; check the cameras' camera_to_world calibration"
+            )
+    return warnings
+
+
 def _fit_quality(
     T_world_bin: np.ndarray,
     size: tuple[float, float, float],
@@ -611,10 +700,15 @@ def _fit_quality(
         matched[index[good]] = True
         error[index[good]] = np.minimum(error[index[good]], np.abs(off[good]))
     count = int(visible.sum())
-    parts = {
-        name: float(matched[visible & (shape.part == part)].mean())
-        for name, part in (("rim", RIM), ("walls", WALL), ("floor", FLOOR))
-        if (visible & (shape.part == part)).sum() >= 20
-    }
+    parts = {}
+    rim = shape.part == RIM
+    stations = shape.station[rim]
+    seen_at = np.bincount(stations, weights=visible[rim]) > 0
+    found_at = np.bincount(stations, weights=matched[rim]) > 0
+    if seen_at.sum() >= 20:
+        parts["rim"] = float(found_at[seen_at].mean())
+    for name, part in (("walls", WALL), ("floor", FLOOR)):
+        if (visible & (shape.part == part)).sum() >= 20:
+            parts[name] = float(matched[visible & (shape.part == part)].mean())
     rmse = float(np.sqrt(np.mean(error[matched] ** 2))) if matched.any() else float("nan")
     return parts, rmse, count

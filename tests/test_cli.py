@@ -37,6 +37,22 @@ def test_preprocess_json_on_the_bundled_sample(tmp_path):
     assert cloud.has_normals() and cloud.has_colors()
 
 
+def test_overlay_draws_the_fitted_bin(tmp_path):
+    out = tmp_path / "fit.png"
+    run = graspd("preprocess", "--overlay", str(out))
+    assert run.returncode == 0, run.stderr
+    from PIL import Image
+
+    from service.cli import sample_scene_dir
+
+    drawn = np.asarray(Image.open(out))
+    original = np.asarray(Image.open(sample_scene_dir() / "view.color.png"))
+    assert drawn.shape == original.shape
+    changed = np.any(drawn != original, axis=2)
+    assert 0.002 < changed.mean() < 0.1  # lines, not a repaint
+    assert (np.abs(drawn[changed].astype(int) - [40, 230, 60]).sum(axis=1) < 30).sum() > 200
+
+
 def test_preprocess_text_output():
     run = graspd("preprocess")
     assert run.returncode == 0, run.stderr

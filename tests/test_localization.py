@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from service.config import LocalizationConfig
 from service.errors import BinNotFoundError
 from service.geometry import rotation_angle_rad, rotation_z
 from service.localization import localize_bin
@@ -26,11 +29,15 @@ def pose_error(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
     return min(errors, key=lambda e: e[1])
 
 
-def localize(rendered_scene, size=None):
+def localize(rendered_scene, size=None, config=None):
     scene = rendered_scene.scene
     cloud = fuse_views(scene.views, 4.0)
     return localize_bin(
-        cloud.points, cloud.view_ids, scene.views, scene.bin_size_m if size is None else size
+        cloud.points,
+        cloud.view_ids,
+        scene.views,
+        scene.bin_size_m if size is None else size,
+        config,
     )
 
 
@@ -67,9 +74,10 @@ def test_unknown_size_is_measured(rendered, seed):
 
 
 def test_other_bin_geometry(rendered):
+    """A smaller bin with 5 mm walls, its rim width configured to match."""
     geometry = BinGeometry(length_m=0.45, width_m=0.3, height_m=0.15, wall_m=0.005)
     r = rendered(8, geometry=geometry)
-    fit = localize(r)
+    fit = localize(r, config=LocalizationConfig(rim_width_m=0.005))
     metres, degrees = pose_error(fit.T_world_bin, r.T_world_bin)
     assert metres <= 0.003 and degrees <= 0.5
 
@@ -85,9 +93,20 @@ def test_no_bin_is_a_clear_error(rendered):
     [
         ((0.45, 0.3, 0.23), "the rim found encloses an opening"),
         ((0.8, 0.55, 0.23), "the rim found encloses an opening"),
-        ((0.6, 0.4, 0.12), "match the data at only"),
+        ((0.6, 0.4, 0.12), "leaves its floor off the data"),
     ],
 )
 def test_wrong_bin_size_is_a_clear_error(rendered, size, expected):
     with pytest.raises(BinNotFoundError, match=expected):
         localize(rendered(4), size=size)
+
+
+def test_a_miscalibrated_view_is_reported(rendered):
+    r = rendered(11, num_views=2)
+    assert not any("disagrees" in w for w in localize(r).warnings)
+    shifted = r.scene.views[1].T_world_camera.copy()
+    shifted[:3, 3] += [0.0, 0.0, 0.06]
+    views = [r.scene.views[0], replace(r.scene.views[1], T_world_camera=shifted)]
+    cloud = fuse_views(views, 4.0)
+    fit = localize_bin(cloud.points, cloud.view_ids, views, r.scene.bin_size_m)
+    assert any(w.startswith("the views disagree") and "camera_to_world" in w for w in fit.warnings)

@@ -6,7 +6,9 @@ import json
 
 import numpy as np
 
-from service.pipeline import preprocess
+from service.config import PipelineConfig
+from service.geometry import invert, transform_points
+from service.pipeline import crop_to_bin, depth_to_points, preprocess
 from service.scene import load_scene
 
 
@@ -24,8 +26,13 @@ def test_arc_twocam_views_load_fuse_and_localize(realdata):
     x = T[:3, 0]
     yaw = np.degrees(np.arctan2(x[1], x[0]))
     assert min(abs(yaw), 180 - abs(yaw)) < 5.0, yaw
-    # Both views contribute points inside the bin.
-    assert result.num_points["crop"] > 0.6 * result.num_points["points"]
+    # Both views see into the bin: each gives a good share of the points inside it.
+    for view in scene.views:
+        points, _ = depth_to_points(view, 4.0)
+        inside = crop_to_bin(
+            transform_points(invert(T), points), result.bin_size_m, PipelineConfig()
+        )
+        assert inside.mean() > 0.25, inside.mean()
     assert result.bin_fit.measured == (False, False, True)
 
 
