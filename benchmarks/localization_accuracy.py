@@ -56,10 +56,14 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=20, help="rendered scenes (default 20)")
     args = parser.parse_args()
 
-    errors, worst_parts, low_height = [], [], []
+    errors, worst_parts, low_height, refused = [], [], [], []
     for seed in range(args.scenes):
         rendered = render_bin_scene(seed, world_is_camera=seed % 2 == 0)
-        result = fit(rendered.scene, rendered.scene.bin_size_m)
+        try:
+            result = fit(rendered.scene, rendered.scene.bin_size_m, LocalizationConfig())
+        except BinNotFoundError:
+            refused.append(seed)
+            continue
         mm, deg = pose_error(result.T_world_bin, rendered.T_world_bin)
         errors.append((mm, deg))
         worst_parts.append(result.fit_quality)
@@ -73,7 +77,7 @@ def main() -> None:
         f"rendered, {args.scenes} random cameras (tilt <= 30 deg, 0.8-1.5 m, noise): "
         f"error median {np.median(mm):.2f} mm / {np.median(deg):.3f} deg, "
         f"max {mm.max():.2f} mm / {deg.max():.3f} deg; worst part quality min "
-        f"{min(worst_parts):.2f}"
+        f"{min(worst_parts):.2f}; refused: {len(refused)} (seeds {refused})"
     )
     print(
         f"rendered, height given 0.12 m for a 0.23 m bin: floor part quality max "
@@ -85,6 +89,7 @@ def main() -> None:
     )
     for label, kwargs in HARDER.items():
         counts = {"ok": 0, "refused": 0, "wrong": 0}
+        wrong = []
         for seed in range(100, 100 + args.scenes // 2):
             rendered = render_bin_scene(seed, **kwargs)
             try:
@@ -93,12 +98,19 @@ def main() -> None:
                 counts["refused"] += 1
                 continue
             mm, deg = pose_error(result.T_world_bin, rendered.T_world_bin)
-            counts["ok" if mm <= 3 and deg <= 0.5 else "wrong"] += 1
-        print(f"  {label}: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+            ok = mm <= 3 and deg <= 0.5
+            counts["ok" if ok else "wrong"] += 1
+            if not ok:
+                wrong.append(f"seed {seed}: {mm:.1f} mm / {deg:.2f} deg")
+        print(
+            f"  {label}: "
+            + ", ".join(f"{k} {v}" for k, v in counts.items())
+            + (f" ({'; '.join(wrong)})" if wrong else "")
+        )
     for name in ("arc-twocam", "arc-suction"):
         if (REALDATA / name).is_dir():
             scene = load_scene(REALDATA / name)
-            result = fit(scene, scene.bin_size_m)
+            result = fit(scene, scene.bin_size_m, LocalizationConfig())
             parts = ", ".join(f"{k} {v:.2f}" for k, v in result.part_quality.items())
             print(
                 f"{name}: fit quality {result.fit_quality:.2f} ({parts}), size "

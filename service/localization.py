@@ -36,6 +36,9 @@ HIDDEN_M = 0.02
 """A depth reading this much nearer than a model point hides it (a part in front)."""
 RING_CELLS = 6
 """Width of the border around a free region that is checked for structure."""
+MIN_ENCLOSED = 0.45
+"""Least share of a free region's border that must be structure rather than the edge of the
+data (a bin partly out of view still qualifies; the floor around a bin does not)."""
 MIN_OPENING_M2 = 0.01
 """Smallest bin opening the search accepts (10 x 10 cm)."""
 
@@ -98,27 +101,26 @@ def localize_bin(
     yaw_axis = _wall_axis(normals, up)
     opening = _find_opening(coarse.points, up, yaw_axis, size_hint)
 
-    x_axis, y_axis, size, measured = _bin_axes(opening, up, yaw_axis, size_hint, coarse.points)
-    warnings: list[str] = []
-    centre = opening.centre_ab[0] * yaw_axis + opening.centre_ab[1] * np.cross(up, yaw_axis)
-    origin = centre + (opening.rim_height - size[2]) * up
-    T_world_bin = make_transform(np.stack([x_axis, y_axis, up], axis=1), origin)
-
-    near = _near_model(points_world, T_world_bin, size, margin_m=0.07 if any(measured) else 0.04)
-    fine = voxel_downsample(points_world[near], config.fine_voxel_m, view_ids=view_ids[near])
-    fine_points = fine.points
-    fine_normals = nearby_normals(fine_points, 0.02, 12, centres[fine.view_ids])
-    target = _icp_target(fine_points, fine_normals, T_world_bin, size, config)
-    T_world_bin = _icp(T_world_bin, size, target, config)
-    if any(measured[:2]):
-        T_world_bin, size, more = _measure_walls(
-            T_world_bin, size, measured, fine_points, fine_normals
+    fits = [
+        _fit_hypothesis(
+            points_world,
+            view_ids,
+            views,
+            opening,
+            up,
+            yaw_axis,
+            size_hint,
+            coarse.points,
+            swap,
+            shift,
+            config,
         )
-        warnings += more
-        target = _icp_target(fine_points, fine_normals, T_world_bin, size, config)
-        T_world_bin = _icp(T_world_bin, size, target, config)
-
-    parts, rmse, visible = _fit_quality(T_world_bin, size, views, config)
+        for swap in _orientations(opening, size_hint)
+        for shift in _shifts(opening, up, yaw_axis, size_hint, swap)
+    ]
+    T_world_bin, size, measured, parts, rmse, visible, warnings = max(
+        fits, key=lambda f: min(f[3].values()) if f[3] else 0.0
+    )
     quality = min(parts.values()) if parts else 0.0
     if len(views) > 1:
         warnings += _disagreeing_views(T_world_bin, size, views, config)
@@ -149,6 +151,44 @@ def localize_bin(
     return fit
 
 
+def _fit_hypothesis(
+    points_world: np.ndarray,
+    view_ids: np.ndarray,
+    views: list[View],
+    opening: _Opening,
+    up: np.ndarray,
+    a: np.ndarray,
+    size_hint: tuple[float | None, float | None, float | None],
+    coarse_points: np.ndarray,
+    swap: bool,
+    shift: np.ndarray,
+    config: LocalizationConfig,
+):
+    """Refine one hypothesis of the bin on the opening (its orientation, a shift of its centre):
+    ICP, measured sides, quality. Returns (T_world_bin, size, measured, part quality, rmse,
+    visible count, warnings)."""
+    centres = np.array([v.T_world_camera[:3, 3] for v in views])
+    x_axis, y_axis, size, measured = _bin_axes(opening, up, a, size_hint, coarse_points, swap)
+    centre = opening.centre_ab[0] * a + opening.centre_ab[1] * np.cross(up, a) + shift
+    origin = centre + (opening.rim_height - size[2]) * up
+    T_world_bin = make_transform(np.stack([x_axis, y_axis, up], axis=1), origin)
+
+    near = _near_model(points_world, T_world_bin, size, margin_m=0.07 if any(measured) else 0.04)
+    fine = voxel_downsample(points_world[near], config.fine_voxel_m, view_ids=view_ids[near])
+    fine_normals = nearby_normals(fine.points, 0.02, 12, centres[fine.view_ids])
+    target = _icp_target(fine.points, fine_normals, T_world_bin, size, config)
+    T_world_bin = _icp(T_world_bin, size, target, config)
+    warnings: list[str] = []
+    if any(measured[:2]):
+        T_world_bin, size, warnings = _measure_walls(
+            T_world_bin, size, measured, fine.points, fine_normals
+        )
+        target = _icp_target(fine.points, fine_normals, T_world_bin, size, config)
+        T_world_bin = _icp(T_world_bin, size, target, config)
+    parts, rmse, visible = _fit_quality(T_world_bin, size, views, config)
+    return T_world_bin, size, measured, parts, rmse, visible, warnings
+
+
 def bin_size_in_frame(
     points_world: np.ndarray,
     T_world_bin: np.ndarray,
@@ -177,16 +217,26 @@ def _size_text(size: tuple[float, float, float]) -> str:
 
 
 def _up_direction(normals: np.ndarray, views: list[View]) -> np.ndarray:
-    """Mode of the normals near the cameras' mean viewing direction, reversed."""
-    up = -np.mean([v.T_world_camera[:3, 2] for v in views], axis=0)
-    up /= np.linalg.norm(up)
+    """The densest direction of the surface normals within 60 degrees of the cameras' mean
+    viewing direction reversed (floor, ground and rim share it), refined by a mean shift."""
+    view = -np.mean([v.T_world_camera[:3, 2] for v in views], axis=0)
+    view /= np.linalg.norm(view)
+    e1 = _perpendicular(view)
+    e2 = np.cross(view, e1)
+    facing = normals[along(normals, view) > 0.5]
+    if len(facing) < 100:
+        raise BinNotFoundError(
+            "bin not found: no floor-like surface faces the cameras (are they looking down "
+            "into a bin?)"
+        )
+    edges = np.linspace(-0.87, 0.87, 36)
+    hist, _, _ = np.histogram2d(along(facing, e1), along(facing, e2), bins=(edges, edges))
+    hist = ndimage.uniform_filter(hist, size=3, mode="constant")
+    i, j = np.unravel_index(np.argmax(hist), hist.shape)
+    x, y = (edges[i] + edges[i + 1]) / 2, (edges[j] + edges[j + 1]) / 2
+    up = x * e1 + y * e2 + np.sqrt(max(1.0 - x * x - y * y, 0.0)) * view
     for _ in range(10):
         near = normals[along(normals, up) > np.cos(np.radians(25))]
-        if len(near) < 100:
-            raise BinNotFoundError(
-                "bin not found: no floor-like surface faces the cameras (are they looking "
-                "down into a bin?)"
-            )
         new = near.sum(axis=0)
         new /= np.linalg.norm(new)
         if new @ up > np.cos(np.radians(0.05)):
@@ -227,8 +277,10 @@ def _find_opening(
     a: np.ndarray,
     size_hint: tuple[float | None, float | None, float | None],
 ) -> _Opening:
-    """The bin's open top: the highest rim height enclosing a large rectangular free region
-    that can be a bin of the given length and width."""
+    """The bin's open top: the highest rim height enclosing a large rectangular free region.
+    That region must be placeable (in view on one side at least along each axis) and fit the
+    given length and width, else the answer is "bin not found": the levels below it are inside
+    the bin."""
     b = np.cross(up, a)
     s, t, h = along(points, a), along(points, b), along(points, up)
     far = (np.abs(s - np.median(s)) > 5) | (np.abs(t - np.median(t)) > 5)
@@ -240,7 +292,7 @@ def _find_opening(
     np.maximum.at(top, (ij[:, 0], ij[:, 1]), h)
     has_data = ndimage.binary_closing(np.isfinite(top), iterations=2, border_value=0)
 
-    mismatch = None
+    mismatch = unplaced = None
     for rim in _rim_candidates(top[np.isfinite(top)]):
         blocked = ndimage.binary_dilation(np.isfinite(top) & (top >= rim - 0.015))
         # Opening cuts necks under 8 cm: a gap where the rim leaves the view must not join
@@ -254,6 +306,10 @@ def _find_opening(
             opening = _opening_from_region(labels, index, region, blocked, has_data, top, lo, rim)
             if opening is None:
                 continue
+            sides = opening.open_sides
+            if (sides[0] and sides[1]) or (sides[2] and sides[3]):
+                unplaced = unplaced or opening
+                continue
             if not any(_orientation_fits(opening.size_ab, opening.open_sides, size_hint)):
                 mismatch = mismatch or opening
                 continue
@@ -261,12 +317,20 @@ def _find_opening(
                 best = opening
         if best is not None:
             return best
+        if mismatch is not None or unplaced is not None:
+            break  # this is the rim's level, but its opening is unusable; lower ones are inside
     if mismatch is not None:
         given = " x ".join("?" if v is None else f"{v:.3f}" for v in size_hint[:2])
         raise BinNotFoundError(
             "bin not found: the rim found encloses an opening of "
             f"{mismatch.size_ab.max():.3f} x {mismatch.size_ab.min():.3f} m, but the bin given "
             f"is {given} m (length x width); check the bin size"
+        )
+    if unplaced is not None:
+        raise BinNotFoundError(
+            "bin not found: the opening found runs out of the view on opposite sides, so where "
+            "the bin ends is unknown; the rim must be in view on at least one side along each "
+            "axis"
         )
     raise BinNotFoundError(
         "bin not found: no rim encloses an open region (looked for the top edge of walls "
@@ -329,7 +393,7 @@ def _opening_from_region(
     if not border.any():
         return None
     enclosed = blocked[r0, r1][border]
-    if enclosed.mean() < 0.5:
+    if enclosed.mean() < MIN_ENCLOSED:
         return None
     around = top[r0, r1][ring & (top[r0, r1] >= rim - 0.015)]
     if np.median(around) > rim + 0.03:
@@ -387,28 +451,61 @@ def _orientation_fits(
     return fits
 
 
+def _orientations(
+    opening: _Opening, size_hint: tuple[float | None, float | None, float | None]
+) -> list[bool]:
+    """Whether the bin's length runs along b rather than a: the hypotheses worth fitting, best
+    first. Both when the given size fits the opening either way round."""
+    sa, sb = opening.size_ab
+    L, W, _ = size_hint
+    if L is None and W is None:
+        return [bool(sb > sa)]
+    fits = _orientation_fits(opening.size_ab, opening.open_sides, size_hint)
+    if fits[0] != fits[1]:
+        return [fits[1]]
+    misfit = [
+        sum(abs(s - g) for s, g in zip(seen, (L, W), strict=True) if g is not None)
+        for seen in ((sa, sb), (sb, sa))
+    ]
+    first = bool(misfit[1] < misfit[0])
+    return [first, not first]
+
+
+def _shifts(
+    opening: _Opening,
+    up: np.ndarray,
+    a: np.ndarray,
+    size_hint: tuple[float | None, float | None, float | None],
+    swap: bool,
+) -> list[np.ndarray]:
+    """Shifts of the bin's centre from the opening's worth fitting: none, and, where a side of
+    the opening ends at the edge of the data (out of view, or the floor hidden behind the near
+    wall) and the given size is longer than what is seen, the bin pushed out that way."""
+    b = np.cross(up, a)
+    given = size_hint[1::-1] if swap else size_hint[:2]
+    push = np.zeros(3)
+    for k, (direction, seen, extent) in enumerate(
+        ((a, opening.size_ab[0], given[0]), (b, opening.size_ab[1], given[1]))
+    ):
+        low, high = opening.open_sides[2 * k], opening.open_sides[2 * k + 1]
+        if extent is not None and low != high and extent - seen > 0.01:
+            push += (extent - seen) / 2 * (direction if high else -direction)
+    return [np.zeros(3), push] if push.any() else [np.zeros(3)]
+
+
 def _bin_axes(
     opening: _Opening,
     up: np.ndarray,
     a: np.ndarray,
     size_hint: tuple[float | None, float | None, float | None],
     points: np.ndarray,
+    swap: bool,
 ) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float], tuple[bool, bool, bool]]:
-    """Bin x and y axes, the size to fit (given parts, else measured) and which were measured."""
+    """Bin x and y axes (length along b if `swap`), the size to fit (given parts, else
+    measured) and which parts were measured."""
     b = np.cross(up, a)
     sa, sb = opening.size_ab
     L, W, H = size_hint
-    fits = _orientation_fits(opening.size_ab, opening.open_sides, size_hint)
-    if fits[0] != fits[1]:
-        swap = fits[1]
-    elif L is not None and W is not None:
-        swap = abs(sa - W) + abs(sb - L) < abs(sa - L) + abs(sb - W)
-    elif L is not None:
-        swap = abs(sb - L) < abs(sa - L)
-    elif W is not None:
-        swap = abs(sa - W) < abs(sb - W)
-    else:
-        swap = sb > sa
     x_axis = b if swap else a
     measured_x, measured_y = (sb, sa) if swap else (sa, sb)
     world_ref = np.array([1.0, 0.0, 0.0]) if abs(x_axis[0]) > 0.1 else np.array([0.0, 1.0, 0.0])
