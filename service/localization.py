@@ -1,12 +1,17 @@
 """Bin localization: find the rim, then fit a model of the rim and inner walls with ICP.
 
 Like the paper's matching of a 3D model of the bin's top edges, without Halcon:
-1. up: the dominant direction of the surface normals that face the cameras;
+1. up: the densest direction of the surface normals that face the cameras;
 2. yaw: the dominant horizontal direction of the wall normals (modulo 90 degrees);
 3. rim: the highest height at which the cloud, seen from above, has an open region enclosed
-   by structure at that height (the opening of the bin), whose rectangle gives the size;
-4. ICP (open3d, point-to-plane) of a rim-and-walls model of that size;
-5. quality: the fraction of the model points the cameras should see that lie on data.
+   by structure ending at that height (the opening of the bin), whose rectangle gives the
+   size and a first pose;
+4. ICP (open3d, point-to-plane) of a rim-and-walls model of the bin, for each hypothesis the
+   opening leaves open (length along either axis; the bin pushed towards a side the data
+   does not reach), measuring the sides the caller left unknown;
+5. quality: per part (rim, walls, floor), the fraction of the model points the cameras should
+   see that their depth images confirm; the best hypothesis wins, and below the threshold
+   the answer is BinNotFoundError.
 
 The bin frame has its origin at the centre of the inner floor, x along the length, y along
 the width, z up out of the bin. Its x axis is chosen to point along world +x (or +y) rather
@@ -16,6 +21,7 @@ than against it, which fixes the bin's 180-degree symmetry.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import open3d as o3d
@@ -61,6 +67,22 @@ class BinFit:
     """RMS distance of the matched model points."""
     visible_model_points: int
     warnings: list[str] = field(default_factory=list)
+
+
+class _Hypothesis(NamedTuple):
+    """One refined guess at the bin and how well it fits."""
+
+    T_world_bin: np.ndarray
+    size: tuple[float, float, float]
+    measured: tuple[bool, bool, bool]
+    parts: dict[str, float]
+    rmse_m: float
+    visible: int
+    warnings: list[str]
+
+    @property
+    def quality(self) -> float:
+        return min(self.parts.values()) if self.parts else 0.0
 
 
 @dataclass(frozen=True)
@@ -118,10 +140,9 @@ def localize_bin(
         for swap in _orientations(opening, size_hint)
         for shift in _shifts(opening, up, yaw_axis, size_hint, swap)
     ]
-    T_world_bin, size, measured, parts, rmse, visible, warnings = max(
-        fits, key=lambda f: min(f[3].values()) if f[3] else 0.0
-    )
-    quality = min(parts.values()) if parts else 0.0
+    best = max(fits, key=lambda f: f.quality)
+    T_world_bin, size, measured, parts, rmse, visible, warnings = best
+    quality = best.quality
     if len(views) > 1:
         warnings += _disagreeing_views(T_world_bin, size, views, config)
     fit = BinFit(
@@ -163,10 +184,9 @@ def _fit_hypothesis(
     swap: bool,
     shift: np.ndarray,
     config: LocalizationConfig,
-):
-    """Refine one hypothesis of the bin on the opening (its orientation, a shift of its centre):
-    ICP, measured sides, quality. Returns (T_world_bin, size, measured, part quality, rmse,
-    visible count, warnings)."""
+) -> _Hypothesis:
+    """Refine one hypothesis of the bin on the opening (its orientation, a shift of its
+    centre): ICP, measured sides, quality."""
     centres = np.array([v.T_world_camera[:3, 3] for v in views])
     x_axis, y_axis, size, measured = _bin_axes(opening, up, a, size_hint, coarse_points, swap)
     centre = opening.centre_ab[0] * a + opening.centre_ab[1] * np.cross(up, a) + shift
@@ -186,7 +206,7 @@ def _fit_hypothesis(
         target = _icp_target(fine.points, fine_normals, T_world_bin, size, config)
         T_world_bin = _icp(T_world_bin, size, target, config)
     parts, rmse, visible = _fit_quality(T_world_bin, size, views, config)
-    return T_world_bin, size, measured, parts, rmse, visible, warnings
+    return _Hypothesis(T_world_bin, size, measured, parts, rmse, visible, warnings)
 
 
 def bin_size_in_frame(
@@ -396,7 +416,7 @@ def _opening_from_region(
     if enclosed.mean() < MIN_ENCLOSED:
         return None
     around = top[r0, r1][ring & (top[r0, r1] >= rim - 0.015)]
-    if np.median(around) > rim + 0.03:
+    if len(around) and np.median(around) > rim + 0.03:
         return None
     lo_ij, hi_ij = np.zeros(2), np.zeros(2)
     for axis in (0, 1):
