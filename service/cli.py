@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError
 
 from service.config import LocalizationConfig, PipelineConfig
 from service.errors import BinNotFoundError, SceneError
 
+EXIT_USAGE = 2
 EXIT_BAD_SCENE = 2
 EXIT_BIN_NOT_FOUND = 3
 
@@ -20,6 +23,17 @@ EXIT_BIN_NOT_FOUND = 3
 def sample_scene_dir() -> Path:
     """The bundled sample scene (a rendered bin, size given)."""
     return Path(str(resources.files("service") / "samples" / "bin-scene"))
+
+
+def _env(name: str, default, cast):
+    """A flag's default: environment variable `name` when set, else `default`."""
+    raw = os.environ.get(name)
+    if raw is None:
+        return default
+    try:
+        return cast(raw)
+    except ValueError:
+        raise SystemExit(f"error: {name}={raw!r} is not a valid {cast.__name__}") from None
 
 
 def _preprocess_parser(sub: argparse._SubParsersAction) -> None:
@@ -31,8 +45,9 @@ def _preprocess_parser(sub: argparse._SubParsersAction) -> None:
             "Read a scene folder (scene format v1: scene.json plus colour and depth images), "
             "localize the bin, crop, downsample, filter and estimate normals in the bin frame, "
             "and sample the network inputs. Prints the bin pose, fit quality, bin size, point "
-            "counts and milliseconds per stage. Exit status: 0 ok, 2 malformed scene, "
-            "3 bin not found."
+            "counts and milliseconds per stage. Exit status: 0 ok, 2 malformed scene or "
+            "invalid option, 3 bin not found. Every option can also be set by the "
+            "environment variable named in its help; a flag wins over the variable."
         ),
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -50,25 +65,31 @@ def _preprocess_parser(sub: argparse._SubParsersAction) -> None:
         type=Path,
         help="write a PNG of the first camera's colour image with the fitted bin drawn",
     )
-    p.add_argument("--seed", type=int, default=defaults.seed, help="seed of the point sampling")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=_env("GRASPD_SEED", defaults.seed, int),
+        help="seed of the point sampling (env GRASPD_SEED)",
+    )
     p.add_argument(
         "--num-points",
         type=int,
-        default=defaults.num_points,
-        help="points sampled for the networks",
+        default=_env("GRASPD_NUM_POINTS", defaults.num_points, int),
+        help="points sampled for the networks (env GRASPD_NUM_POINTS)",
     )
     p.add_argument(
         "--min-fit-quality",
         type=float,
-        default=defaults.localization.min_fit_quality,
+        default=_env("GRASPD_MIN_FIT_QUALITY", defaults.localization.min_fit_quality, float),
         help="least fraction of each visible part of the bin (rim, walls, floor) "
-        "that must lie on the data",
+        "that must lie on the data (env GRASPD_MIN_FIT_QUALITY)",
     )
     p.add_argument(
         "--rim-width",
         type=float,
-        default=defaults.localization.rim_width_m,
-        help="band (m) just outside the bin's opening where its top edge is looked for",
+        default=_env("GRASPD_RIM_WIDTH", defaults.localization.rim_width_m, float),
+        help="band (m) just outside the bin's opening where its top edge is looked for "
+        "(env GRASPD_RIM_WIDTH)",
     )
     p.set_defaults(run=_run_preprocess)
 
@@ -77,13 +98,20 @@ def _run_preprocess(args: argparse.Namespace) -> int:
     from service.pipeline import preprocess
     from service.scene import load_scene
 
-    config = PipelineConfig(
-        seed=args.seed,
-        num_points=args.num_points,
-        localization=LocalizationConfig(
-            min_fit_quality=args.min_fit_quality, rim_width_m=args.rim_width
-        ),
-    )
+    try:
+        config = PipelineConfig(
+            seed=args.seed,
+            num_points=args.num_points,
+            localization=LocalizationConfig(
+                min_fit_quality=args.min_fit_quality, rim_width_m=args.rim_width
+            ),
+        )
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors()
+        )
+        print(f"error: invalid option: {problems}", file=sys.stderr)
+        return EXIT_USAGE
     folder = args.scene or sample_scene_dir()
     try:
         scene = load_scene(folder)

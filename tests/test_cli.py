@@ -83,3 +83,20 @@ def test_help_explains():
     run = graspd("preprocess", "--help")
     assert run.returncode == 0
     assert "bundled sample" in run.stdout and "Exit status" in run.stdout
+
+
+def test_options_from_the_environment_and_their_errors(monkeypatch):
+    monkeypatch.setenv("GRASPD_NUM_POINTS", "100")
+    run = graspd("preprocess", "--json")
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout)["sampled_points"] == 100
+    assert (
+        json.loads(graspd("preprocess", "--json", "--num-points", "50").stdout)["sampled_points"]
+        == 50
+    )
+    monkeypatch.setenv("GRASPD_NUM_POINTS", "many")
+    run = graspd("preprocess")
+    assert run.returncode != 0 and "GRASPD_NUM_POINTS='many' is not a valid int" in run.stderr
+    monkeypatch.delenv("GRASPD_NUM_POINTS")
+    run = graspd("preprocess", "--min-fit-quality", "2")
+    assert run.returncode == 2 and "invalid option" in run.stderr and "Traceback" not in run.stderr
