@@ -3,17 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
 from pydantic import ValidationError
 
 from service.config import LocalizationConfig, PipelineConfig
 from service.errors import BinNotFoundError, SceneError
+
+if TYPE_CHECKING:
+    from service.schemas import PreprocessReport
 
 EXIT_USAGE = 2
 EXIT_BAD_SCENE = 2
@@ -97,6 +99,7 @@ def _preprocess_parser(sub: argparse._SubParsersAction) -> None:
 def _run_preprocess(args: argparse.Namespace) -> int:
     from service.pipeline import preprocess
     from service.scene import load_scene
+    from service.schemas import PreprocessReport
 
     try:
         config = PipelineConfig(
@@ -129,62 +132,35 @@ def _run_preprocess(args: argparse.Namespace) -> int:
 
         args.overlay.parent.mkdir(parents=True, exist_ok=True)
         draw_bin(scene.views[0], result.T_world_bin, result.bin_size_m).save(args.overlay)
-    summary = _summary(folder, result)
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        print(_text(summary))
+    report = PreprocessReport.from_result(str(folder), result)
+    print(report.model_dump_json() if args.json else _text(report))
     return 0
 
 
-def _summary(folder: Path, result) -> dict:
-    fit = result.bin_fit
-    return {
-        "scene": str(folder),
-        "T_world_bin": np.round(result.T_world_bin, 6).tolist(),
-        "fit_quality": None if fit is None else round(fit.fit_quality, 4),
-        "part_quality": None
-        if fit is None
-        else {k: round(v, 4) for k, v in fit.part_quality.items()},
-        "fit_rmse_m": None if fit is None or not np.isfinite(fit.rmse_m) else round(fit.rmse_m, 5),
-        "bin_size_m": [round(v, 4) for v in result.bin_size_m],
-        "bin_size_measured": [False, False, False] if fit is None else list(fit.measured),
-        "localized": fit is not None,
-        "num_points": result.num_points,
-        "sampled_points": len(result.sample),
-        "sampled_with_replacement": result.sampled_with_replacement,
-        "timings_ms": {k: round(v, 1) for k, v in result.timings_ms.items()},
-        "warnings": result.warnings,
-    }
-
-
-def _text(s: dict) -> str:
-    T = np.array(s["T_world_bin"])
-    size = " x ".join(f"{v:.3f}" for v in s["bin_size_m"])
+def _text(r: PreprocessReport) -> str:
+    size = " x ".join(f"{v:.3f}" for v in r.bin_size_m)
     measured = [
-        n for n, m in zip(("length", "width", "height"), s["bin_size_measured"], strict=True) if m
+        n for n, m in zip(("length", "width", "height"), r.bin_size_measured, strict=True) if m
     ]
-    lines = [f"scene      {s['scene']}"]
-    if s["localized"]:
-        parts = ", ".join(f"{k} {v:.2f}" for k, v in s["part_quality"].items())
-        lines.append(
-            f"bin fit    quality {s['fit_quality']:.2f} ({parts}), "
-            f"rmse {1000 * (s['fit_rmse_m'] or float('nan')):.1f} mm"
-        )
+    lines = [f"scene      {r.scene}"]
+    if r.localized:
+        parts = ", ".join(f"{k} {v:.2f}" for k, v in r.part_quality.items())
+        rmse = "n/a" if r.fit_rmse_m is None else f"{1000 * r.fit_rmse_m:.1f} mm"
+        lines.append(f"bin fit    quality {r.fit_quality:.2f} ({parts}), rmse {rmse}")
     else:
         lines.append("bin fit    pose given in scene.json (not localized)")
     note = f" (measured: {', '.join(measured)})" if measured else ""
     lines.append(f"bin size   {size} m{note}")
     lines.append("T_world_bin")
-    lines += ["  " + " ".join(f"{v:9.4f}" for v in row) for row in T]
+    lines += ["  " + " ".join(f"{v:9.4f}" for v in row) for row in r.T_world_bin]
     lines.append(
         "points     "
-        + ", ".join(f"{k} {v}" for k, v in s["num_points"].items())
-        + f", sampled {s['sampled_points']}"
-        + (" (with replacement)" if s["sampled_with_replacement"] else "")
+        + ", ".join(f"{k} {v}" for k, v in r.num_points.items())
+        + f", sampled {r.sampled_points}"
+        + (" (with replacement)" if r.sampled_with_replacement else "")
     )
-    lines.append("ms         " + ", ".join(f"{k} {v:.0f}" for k, v in s["timings_ms"].items()))
-    lines += [f"warning    {w}" for w in s["warnings"]]
+    lines.append("ms         " + ", ".join(f"{k} {v:.0f}" for k, v in r.timings_ms.items()))
+    lines += [f"warning    {w}" for w in r.warnings]
     return "\n".join(lines)
 
 

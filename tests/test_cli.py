@@ -11,6 +11,7 @@ import numpy as np
 import open3d as o3d
 
 from service.scene import write_scene
+from service.schemas import PreprocessReport
 
 
 def graspd(*args: str) -> subprocess.CompletedProcess:
@@ -30,6 +31,7 @@ def test_preprocess_json_on_the_bundled_sample(tmp_path):
     result = json.loads(run.stdout)
     for key in ("T_world_bin", "fit_quality", "bin_size_m", "num_points", "timings_ms"):
         assert key in result
+    assert PreprocessReport.model_validate(result).localized
     assert np.array(result["T_world_bin"]).shape == (4, 4)
     np.testing.assert_allclose(result["bin_size_m"], [0.6, 0.4, 0.23])
     cloud = o3d.io.read_point_cloud(str(out))
