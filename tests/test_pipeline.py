@@ -7,6 +7,7 @@ import pytest
 
 from service.cli import sample_scene_dir
 from service.config import PipelineConfig
+from service.errors import BinNotFoundError
 from service.geometry import invert, make_transform, transform_points
 from service.pipeline import depth_to_points, fuse_views, preprocess, sample_indices
 from service.scene import Scene, View, load_scene
@@ -128,3 +129,16 @@ def test_too_few_points_sample_with_replacement(rendered):
     result = preprocess(r.scene, PipelineConfig(num_points=200_000))
     assert result.sampled_with_replacement
     assert any("with replacement" in w for w in result.warnings)
+
+
+@pytest.mark.parametrize("fill", [0.0, np.nan, np.inf])
+def test_depth_without_readings_is_a_clear_error(rendered, fill):
+    view = rendered(5).scene.views[0]
+    empty = View(
+        color=view.color,
+        depth_m=np.full_like(view.depth_m, fill),
+        K=view.K,
+        T_world_camera=view.T_world_camera,
+    )
+    with pytest.raises(BinNotFoundError, match="show almost nothing"):
+        preprocess(Scene(views=[empty], bin_size_m=(0.6, 0.4, 0.23)))
