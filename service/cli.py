@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 from pydantic import ValidationError
 
 from service.config import LocalizationConfig, PipelineConfig
-from service.errors import BinNotFoundError, SceneError
+from service.errors import BinNotFoundError, SceneError, describe_validation_error
 
 if TYPE_CHECKING:
     from service.schemas import PreprocessReport
@@ -67,32 +67,35 @@ def _preprocess_parser(sub: argparse._SubParsersAction) -> None:
         type=Path,
         help="write a PNG of the first camera's colour image with the fitted bin drawn",
     )
-    p.add_argument(
-        "--seed",
-        type=int,
-        default=_env("GRASPD_SEED", defaults.seed, int),
-        help="seed of the point sampling (env GRASPD_SEED)",
-    )
-    p.add_argument(
-        "--num-points",
-        type=int,
-        default=_env("GRASPD_NUM_POINTS", defaults.num_points, int),
-        help="points sampled for the networks (env GRASPD_NUM_POINTS)",
-    )
-    p.add_argument(
-        "--min-fit-quality",
-        type=float,
-        default=_env("GRASPD_MIN_FIT_QUALITY", defaults.localization.min_fit_quality, float),
-        help="least fraction of each visible part of the bin (rim, walls, floor) "
-        "that must lie on the data (env GRASPD_MIN_FIT_QUALITY)",
-    )
-    p.add_argument(
-        "--rim-width",
-        type=float,
-        default=_env("GRASPD_RIM_WIDTH", defaults.localization.rim_width_m, float),
-        help="band (m) just outside the bin's opening where its top edge is looked for "
-        "(env GRASPD_RIM_WIDTH)",
-    )
+    loc = defaults.localization
+    for flag, env, cast, default, text in (
+        ("--seed", "GRASPD_SEED", int, defaults.seed, "seed of the point sampling"),
+        (
+            "--num-points",
+            "GRASPD_NUM_POINTS",
+            int,
+            defaults.num_points,
+            "points sampled for the networks",
+        ),
+        (
+            "--min-fit-quality",
+            "GRASPD_MIN_FIT_QUALITY",
+            float,
+            loc.min_fit_quality,
+            "least fraction of each visible part of the bin (rim, walls, floor) that must lie "
+            "on the data",
+        ),
+        (
+            "--rim-width",
+            "GRASPD_RIM_WIDTH",
+            float,
+            loc.rim_width_m,
+            "band (m) just outside the bin's opening where its top edge is looked for",
+        ),
+    ):
+        p.add_argument(
+            flag, type=cast, default=_env(env, default, cast), help=f"{text} (env {env})"
+        )
     p.set_defaults(run=_run_preprocess)
 
 
@@ -110,10 +113,7 @@ def _run_preprocess(args: argparse.Namespace) -> int:
             ),
         )
     except ValidationError as exc:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors()
-        )
-        print(f"error: invalid option: {problems}", file=sys.stderr)
+        print(f"error: invalid option: {describe_validation_error(exc)}", file=sys.stderr)
         return EXIT_USAGE
     folder = args.scene or sample_scene_dir()
     try:

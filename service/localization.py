@@ -728,17 +728,17 @@ def _measure_walls(
     for axis, name in ((0, "length"), (1, "width")):
         if not measured[axis]:
             continue
-        along = np.abs(p[:, 1 - axis]) < half[1 - axis] - 0.02
+        spanned = np.abs(p[:, 1 - axis]) < half[1 - axis] - 0.02
         for k, sign in enumerate((-1.0, 1.0)):
             offset = sign * p[:, axis] - half[axis]
             face = (
-                along
+                spanned
                 & (np.abs(offset) < 0.03)
                 & (p[:, 2] > H - WALL_BAND_M)
                 & (p[:, 2] < H - 0.01)
                 & (-sign * n[:, axis] > 0.8)
             )
-            rim = along & (offset > -0.03) & (offset < 0.07) & (np.abs(p[:, 2] - H) < 0.006)
+            rim = spanned & (offset > -0.03) & (offset < 0.07) & (np.abs(p[:, 2] - H) < 0.006)
             if face.sum() >= 30:
                 sides[axis][k] = float(np.median(p[face, axis]))
             elif rim.sum() >= 15:

@@ -100,6 +100,8 @@ class PreprocessResult:
     bin_fit: BinFit | None
     """The localization's result; None when the caller gave the bin pose."""
     bin_size_m: tuple[float, float, float]
+    bin_size_measured: tuple[bool, bool, bool]
+    """Parts of `bin_size_m` measured from the data: those the scene left out."""
     points_bin: np.ndarray
     """(M, 3) float32 metres, bin frame, after voxel and outlier filtering."""
     colors: np.ndarray
@@ -206,6 +208,7 @@ def preprocess(scene: Scene, config: PipelineConfig | None = None) -> Preprocess
         T_world_bin=T_world_bin,
         bin_fit=fit,
         bin_size_m=tuple(float(s) for s in size),
+        bin_size_measured=tuple(s is None for s in scene.bin_size_m),
         points_bin=points_bin.astype(np.float32),
         colors=colors.astype(np.float32),
         normals_bin=normals.astype(np.float32),

@@ -17,7 +17,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from service.errors import SceneError
+from service.errors import SceneError, describe_validation_error
 from service.geometry import is_rigid
 
 SCENE_FILE = "scene.json"
@@ -144,17 +144,6 @@ class Scene:
     """Keys of scene.json this reader ignores (e.g. `reference`), kept for tests and tools."""
 
 
-def _format_validation_error(exc: ValidationError, where: str) -> str:
-    problems = []
-    for err in exc.errors():
-        loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err["loc"]).lstrip(".")
-        msg = err["msg"].removeprefix("Value error, ")
-        got = err.get("input")
-        shown = "" if isinstance(got, (dict, list)) or got is None else f" (got {got!r})"
-        problems.append(f"{loc or '(top level)'}: {msg}{shown}")
-    return f"{where}: " + "; ".join(problems)
-
-
 def parse_scene_spec(raw: bytes | str | dict, where: str = SCENE_FILE) -> SceneSpec:
     """Validate scene.json content; `where` names it in errors."""
     if not isinstance(raw, dict):
@@ -167,7 +156,7 @@ def parse_scene_spec(raw: bytes | str | dict, where: str = SCENE_FILE) -> SceneS
     try:
         return SceneSpec.model_validate(raw)
     except ValidationError as exc:
-        raise SceneError(_format_validation_error(exc, where)) from exc
+        raise SceneError(f"{where}: {describe_validation_error(exc)}") from exc
 
 
 def decode_color(data: bytes, where: str) -> np.ndarray:

@@ -43,7 +43,7 @@ class PreprocessReport(BaseModel):
             if fit is None or not math.isfinite(fit.rmse_m)
             else round(fit.rmse_m, 5),
             bin_size_m=[round(v, 4) for v in result.bin_size_m],
-            bin_size_measured=[False, False, False] if fit is None else list(fit.measured),
+            bin_size_measured=list(result.bin_size_measured),
             num_points=result.num_points,
             sampled_points=len(result.sample),
             sampled_with_replacement=result.sampled_with_replacement,

@@ -114,6 +114,7 @@ def test_given_bin_pose_with_size_unknown_measures_it(rendered):
     result = preprocess(scene, PipelineConfig(num_points=512))
     np.testing.assert_allclose(result.bin_size_m, (0.6, 0.4, 0.23), atol=0.02)
     assert any("measured" in w for w in result.warnings)
+    assert result.bin_size_measured == (True, True, True)
 
 
 def test_two_rendered_views_fuse_in_the_bin_frame(rendered):
