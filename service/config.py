@@ -47,3 +47,50 @@ class PipelineConfig(BaseModel):
     num_points: int = Field(8192, ge=1, description="points sampled for the networks (paper: 8192)")
     seed: int = Field(0, description="seed of the point sampling")
     localization: LocalizationConfig = LocalizationConfig()
+
+
+class SuctionCup(BaseModel):
+    """The suction end effector."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    diameter_m: float = Field(0.02, gt=0, description="cup diameter: the flat patch it seals on")
+    max_tilt_rad: float = Field(
+        0.785,
+        gt=0,
+        le=1.571,
+        description="largest angle between the surface normal and the "
+        "bin's vertical the arm reaches (45 degrees)",
+    )
+    max_payload_kg: float = Field(0.3, gt=0, description="heaviest part the cup lifts")
+
+
+class TwoFingerGripper(BaseModel):
+    """The parallel two-finger end effector, grasping vertically."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    max_opening_m: float = Field(0.07, gt=0, description="largest distance between the fingers")
+    finger_thickness_m: float = Field(0.008, gt=0, description="finger size along the closing")
+    finger_width_m: float = Field(0.016, gt=0, description="finger size across the closing")
+    finger_depth_m: float = Field(
+        0.02, gt=0, description="deepest the fingertips go below the grasped top"
+    )
+    min_depth_m: float = Field(0.006, gt=0, description="shallowest grip that holds")
+    clearance_m: float = Field(0.003, ge=0, description="gap each finger needs beside the part")
+    max_payload_kg: float = Field(1.0, gt=0, description="heaviest part the gripper lifts")
+    friction: float = Field(
+        0.5,
+        gt=0,
+        description="finger-part friction: contacts whose surface turns more than "
+        "atan(friction) from the closing direction slip",
+    )
+
+
+class EndEffectorConfig(BaseModel):
+    """Both end effectors; recorded with every dataset annotated for them."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    suction: SuctionCup = SuctionCup()
+    gripper: TwoFingerGripper = TwoFingerGripper()

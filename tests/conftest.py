@@ -38,3 +38,9 @@ def rendered():
         return _rendered[key]
 
     return get
+
+
+@pytest.fixture(scope="session")
+def sample_scene() -> Path:
+    """The scene bundled with the service (a rendered bin of 12 objects)."""
+    return Path(__file__).resolve().parent.parent / "service" / "samples" / "bin-scene"

@@ -15,7 +15,9 @@ import numpy as np
 import open3d as o3d
 
 from service.geometry import invert, make_transform, rotation_z, transform_points
+from service.heightmap import HeightmapGrid
 from service.scene import Scene, View, write_scene
+from training.parts import Part, quat_matrix
 
 
 @dataclass(frozen=True)
@@ -42,9 +44,13 @@ class DepthNoise:
     """Surfaces seen at a grazing angle (|cos| below this) give no reading."""
     edge_jump_m: float = 0.02
     """Pixels next to a depth jump larger than this lose their reading half of the time."""
+    highlight_cos: float = 0.995
+    """Shiny surfaces this square to the ray lose most readings (specular highlight)."""
 
 
-NO_NOISE = DepthNoise(sigma_m_at_1m=0.0, dropout=0.0, grazing_cos=0.0, edge_jump_m=np.inf)
+NO_NOISE = DepthNoise(
+    sigma_m_at_1m=0.0, dropout=0.0, grazing_cos=0.0, edge_jump_m=np.inf, highlight_cos=np.inf
+)
 
 
 @dataclass
@@ -56,6 +62,22 @@ class Mesh:
     triangles: np.ndarray
     """(T, 3) int vertex indices."""
     color: tuple[float, float, float]
+    texture: float = 0.0
+    """Amplitude of a speckle texture on the albedo (0 = plain)."""
+    metallic: bool = False
+    """Shiny: the sensor loses readings where the surface mirrors its projector."""
+
+
+def merge_meshes(meshes: list[Mesh]) -> Mesh:
+    """One mesh of several (the first one's appearance)."""
+    offsets = np.cumsum([0] + [len(m.vertices) for m in meshes[:-1]])
+    return Mesh(
+        np.concatenate([m.vertices for m in meshes]),
+        np.concatenate([m.triangles + o for m, o in zip(meshes, offsets, strict=True)]),
+        meshes[0].color,
+        meshes[0].texture,
+        meshes[0].metallic,
+    )
 
 
 def box_mesh(
@@ -85,6 +107,29 @@ def sphere_mesh(
     return Mesh(
         transform_points(T_world_obj, np.asarray(mesh.vertices)), np.asarray(mesh.triangles), color
     )
+
+
+def part_mesh(part: Part, T_world_part: np.ndarray) -> Mesh:
+    """The triangle mesh of a catalogue part placed at `T_world_part`."""
+    pieces = []
+    for p in part.primitives:
+        if p.kind == "box":
+            m = o3d.geometry.TriangleMesh.create_box(*(2 * np.array(p.size)))
+            m.translate(-np.array(p.size))
+        elif p.kind == "cylinder":
+            m = o3d.geometry.TriangleMesh.create_cylinder(p.size[0], 2 * p.size[1], resolution=24)
+        elif p.kind == "sphere":
+            m = o3d.geometry.TriangleMesh.create_sphere(p.size[0], resolution=10)
+        else:
+            m = o3d.geometry.TriangleMesh.create_cylinder(p.size[0], 2 * p.size[1], resolution=16)
+            for z in (-p.size[1], p.size[1]):
+                cap = o3d.geometry.TriangleMesh.create_sphere(p.size[0], resolution=8)
+                m += cap.translate((0.0, 0.0, z))
+        T_part_primitive = make_transform(quat_matrix(p.quat), np.array(p.pos))
+        vertices = transform_points(T_world_part @ T_part_primitive, np.asarray(m.vertices))
+        pieces.append(Mesh(vertices, np.asarray(m.triangles), part.color))
+    merged = merge_meshes(pieces)
+    return Mesh(merged.vertices, merged.triangles, part.color, part.texture, part.metallic)
 
 
 def bin_meshes(geometry: BinGeometry, T_world_bin: np.ndarray) -> list[Mesh]:
@@ -188,10 +233,142 @@ def random_camera(
     return T_world_bin @ T_bin_camera
 
 
+def bin_in_view(
+    K: np.ndarray,
+    T_world_camera: np.ndarray,
+    T_world_bin: np.ndarray,
+    geometry: BinGeometry,
+    image_size: tuple[int, int],
+    margin_px: float = 10.0,
+) -> bool:
+    """Whether the camera sees the whole rim, its outer corners `margin_px` inside the image."""
+    L, W, H, t = geometry.length_m, geometry.width_m, geometry.height_m, geometry.wall_m
+    corners = np.array(
+        [[sx * (L / 2 + t), sy * (W / 2 + t), H] for sx in (-1, 1) for sy in (-1, 1)]
+    )
+    p = transform_points(invert(T_world_camera) @ T_world_bin, corners)
+    if (p[:, 2] <= 0).any():
+        return False
+    u = K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2]
+    v = K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2]
+    width, height = image_size
+    return bool(
+        (u >= margin_px).all()
+        and (u <= width - 1 - margin_px).all()
+        and (v >= margin_px).all()
+        and (v <= height - 1 - margin_px).all()
+    )
+
+
 def photoneo_like_intrinsics(width: int = 640, height: int = 480) -> np.ndarray:
     """K with about a 56 x 43 degree field of view, like a PhoXi M at its working distance."""
     f = 0.94 * width
     return np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class RayHits:
+    """What each pixel's ray hit, noise-free."""
+
+    depth_m: np.ndarray
+    """(H, W) camera z of the hit; inf where nothing was hit."""
+    mesh_ids: np.ndarray
+    """(H, W) int index into the meshes; len(meshes) where nothing was hit."""
+    triangle_ids: np.ndarray
+    """(H, W) int triangle index within that mesh."""
+    normals_world: np.ndarray
+    """(H, W, 3) unit normals of the hit triangles."""
+    rays_world: np.ndarray
+    """(H, W, 3) unit ray directions."""
+    points_world: np.ndarray
+    """(H, W, 3) hit points (inf where nothing was hit)."""
+
+    @property
+    def valid(self) -> np.ndarray:
+        return np.isfinite(self.depth_m)
+
+
+def raycasting_scene(meshes: list[Mesh]) -> o3d.t.geometry.RaycastingScene:
+    scene = o3d.t.geometry.RaycastingScene()
+    for mesh in meshes:
+        scene.add_triangles(
+            o3d.core.Tensor(mesh.vertices.astype(np.float32)),
+            o3d.core.Tensor(mesh.triangles.astype(np.uint32)),
+        )
+    return scene
+
+
+def cast_pinhole(
+    meshes: list[Mesh],
+    K: np.ndarray,
+    T_world_camera: np.ndarray,
+    width: int,
+    height: int,
+    threads: int = 0,
+) -> RayHits:
+    """Ray-cast a pinhole camera (`threads` 0 = all cores)."""
+    rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
+        o3d.core.Tensor(K), o3d.core.Tensor(invert(T_world_camera)), width, height
+    )
+    hit = raycasting_scene(meshes).cast_rays(rays, nthreads=threads)
+    depth = hit["t_hit"].numpy().astype(np.float64)  # ray directions have unit camera z
+    rays = rays.numpy().astype(np.float64)
+    valid = np.isfinite(depth)
+    directions = rays[:, :, 3:]
+    points = rays[:, :, :3] + directions * np.where(valid, depth, np.inf)[:, :, None]
+    return RayHits(
+        depth_m=depth,
+        mesh_ids=np.where(valid, hit["geometry_ids"].numpy().astype(np.int64), len(meshes)),
+        triangle_ids=hit["primitive_ids"].numpy().astype(np.int64),
+        normals_world=hit["primitive_normals"].numpy().astype(np.float64),
+        rays_world=directions / np.linalg.norm(directions, axis=2, keepdims=True),
+        points_world=points,
+    )
+
+
+def cast_down(
+    meshes: list[Mesh], T_world_bin: np.ndarray, grid: HeightmapGrid, top_m: float, threads: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Orthographic top view in the bin frame: (rows, cols) height in metres (-inf where
+    nothing was hit) and mesh index (len(meshes) where nothing was hit) at each pixel of
+    `grid`, rays going down the bin's z from `top_m`."""
+    xy = grid.centres()
+    origins = np.concatenate([xy, np.full((*xy.shape[:2], 1), top_m)], axis=2)
+    origins = transform_points(T_world_bin, origins.reshape(-1, 3)).reshape(origins.shape)
+    down = np.broadcast_to(-T_world_bin[:3, 2], origins.shape)
+    rays = o3d.core.Tensor(np.concatenate([origins, down], axis=2).astype(np.float32))
+    hit = raycasting_scene(meshes).cast_rays(rays, nthreads=threads)
+    t = hit["t_hit"].numpy().astype(np.float64)
+    valid = np.isfinite(t)
+    ids = np.where(valid, hit["geometry_ids"].numpy().astype(np.int64), len(meshes))
+    return np.where(valid, top_m - t, -np.inf), ids
+
+
+class SurfaceProbe:
+    """Rays against the true surfaces, in the bin frame: where a closing finger first
+    touches, and which way the surface faces there."""
+
+    def __init__(self, meshes: list[Mesh], T_world_bin: np.ndarray, threads: int = 0) -> None:
+        self.scene = raycasting_scene(meshes)
+        self.T_world_bin = T_world_bin
+        self.threads = threads
+
+    def first_hit(
+        self, origins_bin: np.ndarray, directions_bin: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(N,) distance (inf: no hit) and (N, 3) unit surface normal in the bin frame."""
+        R, t = self.T_world_bin[:3, :3], self.T_world_bin[:3, 3]
+        rays = np.concatenate([origins_bin @ R.T + t, directions_bin @ R.T], axis=1)
+        hit = self.scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)), nthreads=self.threads)
+        normals = hit["primitive_normals"].numpy().astype(np.float64) @ R
+        return hit["t_hit"].numpy().astype(np.float64), normals
+
+
+def _speckle(points: np.ndarray, scale_m: float = 0.003) -> np.ndarray:
+    """Deterministic solid noise in [-0.5, 0.5] from 3D positions (a texture that stays put)."""
+    cells = np.floor(np.where(np.isfinite(points), points, 0.0) / scale_m)
+    value = np.sin(cells @ np.array([12.9898, 78.233, 37.719])) * 43758.5453
+    return value - np.floor(value) - 0.5
 
 
 def render_view(
@@ -202,36 +379,46 @@ def render_view(
     height: int,
     noise: DepthNoise = NO_NOISE,
     rng: np.random.Generator | None = None,
+    threads: int = 0,
 ) -> View:
     """Ray-cast one RGB-D view: shaded colour (headlight plus ambient) and noisy depth."""
-    rng = rng or np.random.default_rng(0)
-    scene = o3d.t.geometry.RaycastingScene()
-    for mesh in meshes:
-        scene.add_triangles(
-            o3d.core.Tensor(mesh.vertices.astype(np.float32)),
-            o3d.core.Tensor(mesh.triangles.astype(np.uint32)),
-        )
-    rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
-        o3d.core.Tensor(K), o3d.core.Tensor(invert(T_world_camera)), width, height
+    return sensor_view(
+        cast_pinhole(meshes, K, T_world_camera, width, height, threads),
+        meshes,
+        K,
+        T_world_camera,
+        noise,
+        rng,
     )
-    hit = scene.cast_rays(rays)
-    depth = hit["t_hit"].numpy().astype(np.float64)  # ray directions have unit camera z
-    ids = hit["geometry_ids"].numpy().astype(np.int64)
-    normals = hit["primitive_normals"].numpy().astype(np.float64)
-    valid = np.isfinite(depth)
 
-    directions = rays.numpy()[:, :, 3:].astype(np.float64)
-    unit = directions / np.linalg.norm(directions, axis=2, keepdims=True)
-    cos = np.abs(np.einsum("hwc,hwc->hw", normals, unit))
-    albedo = np.array([m.color for m in meshes] + [(0.0, 0.0, 0.0)])
-    ids = np.where(valid, ids, len(meshes))
-    shade = 0.3 + 0.7 * cos
-    color = albedo[ids] * shade[:, :, None] + rng.normal(0, 0.01, (height, width, 3))
+
+def sensor_view(
+    hits: RayHits,
+    meshes: list[Mesh],
+    K: np.ndarray,
+    T_world_camera: np.ndarray,
+    noise: DepthNoise = NO_NOISE,
+    rng: np.random.Generator | None = None,
+) -> View:
+    """What the sensor makes of the hits: shaded, textured colour and noisy depth with
+    dropouts (random, grazing, at depth jumps, in the highlights of shiny parts)."""
+    rng = rng or np.random.default_rng(0)
+    valid, ids = hits.valid, hits.mesh_ids
+    height, width = valid.shape
+    cos = np.abs(np.einsum("hwc,hwc->hw", hits.normals_world, hits.rays_world))
+    albedo = np.array([m.color for m in meshes] + [(0.0, 0.0, 0.0)])[ids]
+    texture = np.array([m.texture for m in meshes] + [0.0])[ids]
+    metallic = np.array([m.metallic for m in meshes] + [False])[ids]
+    albedo = albedo * (1.0 + 2.0 * texture * _speckle(hits.points_world))[:, :, None]
+    shade = 0.3 + 0.7 * cos + np.where(metallic, 0.5 * cos**40, 0.0)
+    color = albedo * shade[:, :, None] + rng.normal(0, 0.01, (height, width, 3))
     color = np.clip(np.where(valid[:, :, None], color, 0.05) * 255, 0, 255).astype(np.uint8)
 
-    depth = np.where(valid, depth, 0.0)
+    depth = np.where(valid, hits.depth_m, 0.0)
     depth = depth + rng.normal(0.0, 1.0, depth.shape) * noise.sigma_m_at_1m * depth**2
     drop = ~valid | (rng.uniform(size=depth.shape) < noise.dropout) | (cos < noise.grazing_cos)
+    if metallic.any():
+        drop |= metallic & (cos > noise.highlight_cos) & (rng.uniform(size=depth.shape) < 0.7)
     jump = np.zeros_like(valid)
     jump[:, 1:] |= np.abs(np.diff(depth, axis=1)) > noise.edge_jump_m
     jump[1:, :] |= np.abs(np.diff(depth, axis=0)) > noise.edge_jump_m

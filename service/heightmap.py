@@ -1,0 +1,101 @@
+"""The orthographic heightmap of the bin: a top view of the bin-frame cloud on a regular grid.
+
+Pixel (u, v): u (column) along the bin's +x, v (row) along its -y, so the image looks down on
+the bin with x to the right; pixel centres at x = -L/2 + (u + 0.5) r, y = W/2 - (v + 0.5) r.
+The paper annotates gripper grasps on this image and its FCN baseline runs on it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class HeightmapGrid:
+    """A grid over the bin's inner footprint, optionally with a margin around it."""
+
+    length_m: float
+    width_m: float
+    resolution_m: float = 0.002
+    margin_m: float = 0.0
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, cols)."""
+        rows = round((self.width_m + 2 * self.margin_m) / self.resolution_m)
+        cols = round((self.length_m + 2 * self.margin_m) / self.resolution_m)
+        return rows, cols
+
+    def to_pixel(self, xy_bin: np.ndarray) -> np.ndarray:
+        """(..., 2) bin x, y metres -> (..., 2) continuous (u, v) pixels."""
+        r = self.resolution_m
+        u = (xy_bin[..., 0] + self.length_m / 2 + self.margin_m) / r - 0.5
+        v = (self.width_m / 2 + self.margin_m - xy_bin[..., 1]) / r - 0.5
+        return np.stack([u, v], axis=-1)
+
+    def to_bin(self, uv: np.ndarray) -> np.ndarray:
+        """(..., 2) continuous (u, v) pixels -> (..., 2) bin x, y metres."""
+        r = self.resolution_m
+        x = (uv[..., 0] + 0.5) * r - self.length_m / 2 - self.margin_m
+        y = self.width_m / 2 + self.margin_m - (uv[..., 1] + 0.5) * r
+        return np.stack([x, y], axis=-1)
+
+    def centres(self) -> np.ndarray:
+        """(rows, cols, 2) bin x, y of every pixel centre."""
+        rows, cols = self.shape
+        v, u = np.mgrid[0:rows, 0:cols].astype(np.float64)
+        return self.to_bin(np.stack([u, v], axis=-1))
+
+
+def heightmap(
+    points_bin: np.ndarray, colors: np.ndarray, grid: HeightmapGrid
+) -> tuple[np.ndarray, np.ndarray]:
+    """Highest point per pixel: (rows, cols) float32 height in metres (NaN where no point
+    falls) and (rows, cols, 3) float32 colour in [0, 1] of that point (0 where none).
+
+    points_bin: (N, 3) metres in the bin frame; colors: (N, 3) in [0, 1].
+    """
+    rows, cols = grid.shape
+    uv = np.floor(grid.to_pixel(points_bin[:, :2]) + 0.5).astype(np.int64)
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < cols) & (uv[:, 1] >= 0) & (uv[:, 1] < rows)
+    z, rgb, uv = points_bin[inside, 2], colors[inside], uv[inside]
+    cell = uv[:, 1] * cols + uv[:, 0]
+    order = np.lexsort((z, cell))  # by cell, then height: the last of each cell is its top
+    cell, z, rgb = cell[order], z[order], rgb[order]
+    last = np.r_[cell[1:] != cell[:-1], True] if len(cell) else np.zeros(0, dtype=bool)
+    height = np.full(rows * cols, np.nan, dtype=np.float32)
+    color = np.zeros((rows * cols, 3), dtype=np.float32)
+    height[cell[last]] = z[last]
+    color[cell[last]] = rgb[last]
+    return height.reshape(rows, cols), color.reshape(rows, cols, 3)
+
+
+def fill_holes(
+    height: np.ndarray, color: np.ndarray, passes: int = 2
+) -> tuple[np.ndarray, np.ndarray]:
+    """Fill empty (NaN) pixels from their highest filled 8-neighbour, `passes` times: closes
+    the pinholes a camera's sampling leaves at 2 mm without inventing larger surfaces."""
+    height, color = height.copy(), color.copy()
+    rows, cols = height.shape
+    for _ in range(passes):
+        empty = np.isnan(height)
+        if not empty.any():
+            break
+        padded_h = np.pad(height, 1, constant_values=np.nan)
+        padded_c = np.pad(color, ((1, 1), (1, 1), (0, 0)))
+        best_h = np.full(height.shape, -np.inf)
+        best_c = np.zeros_like(color)
+        for dv in (-1, 0, 1):
+            for du in (-1, 0, 1):
+                if du == dv == 0:
+                    continue
+                h = padded_h[1 + dv : 1 + dv + rows, 1 + du : 1 + du + cols]
+                better = np.nan_to_num(h, nan=-np.inf) > best_h
+                best_h = np.where(better, h, best_h)
+                best_c[better] = padded_c[1 + dv : 1 + dv + rows, 1 + du : 1 + du + cols][better]
+        take = empty & np.isfinite(best_h)
+        height[take] = best_h[take]
+        color[take] = best_c[take]
+    return height, color

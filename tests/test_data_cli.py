@@ -1,0 +1,79 @@
+"""`graspd-data` end to end, as a user runs it: parallel generation, resume, stats, pictures."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run(*args, check=True):
+    result = subprocess.run(
+        [sys.executable, "-m", "training.data_cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
+    if check:
+        assert result.returncode == 0, result.stderr
+    return result
+
+
+@pytest.mark.slow
+def test_generate_resume_stats_and_show(tmp_path):
+    out = tmp_path / "data"
+    first = run("generate", "--out", str(out), "--scenes", "4", "--seed", "5", "--workers", "2")
+    assert "4 scenes generated" in first.stdout
+    assert "4/4 known scenes" in first.stderr  # the progress bar
+    manifest = json.loads((out / "manifest.json").read_text())
+    scenes = manifest["sets"]["known"]["scenes"]
+    assert [s["id"] for s in scenes] == [f"known-0000{i}" for i in range(4)]
+    assert sorted(s["split"] for s in scenes) == ["test1", "train", "train", "train"]
+    assert manifest["generator"]["end_effectors"]["gripper"]["max_opening_m"] == 0.07
+    assert manifest["code_version"]
+    before = {p.name: p.read_bytes() for p in (out / "scenes" / "known-00002").iterdir()}
+
+    # an interrupted run: one scene missing, one half written
+    for p in (out / "scenes" / "known-00002").iterdir():
+        p.unlink()
+    (out / "scenes" / "known-00002").rmdir()
+    (out / "scenes" / "known-00003" / "labels.json").unlink()
+    again = run("generate", "--out", str(out), "--scenes", "4", "--seed", "5", "--workers", "1")
+    assert "2 scenes generated" in again.stdout
+    after = {p.name: p.read_bytes() for p in (out / "scenes" / "known-00002").iterdir()}
+    assert after == before  # deterministic per seed, whatever the worker count
+
+    clash = run("generate", "--out", str(out), "--scenes", "4", "--seed", "6", check=False)
+    assert clash.returncode == 2 and "seed 5" in clash.stderr
+
+    stats = json.loads(run("stats", str(out), "--json").stdout)
+    assert stats["scenes"] == 4 and stats["splits"] == {"train": 3, "test1": 1}
+    assert 3 <= stats["parts_per_scene"]["min"] <= stats["parts_per_scene"]["max"] <= 25
+    assert 0 < stats["suction_pixels"]["good"] < stats["suction_pixels"]["neutral"]
+    assert "scenes: 4" in run("stats", str(out)).stdout
+
+    pictures = tmp_path / "pictures"
+    shown = run("show", str(out / "scenes" / "known-00001"), "--out", str(pictures))
+    names = sorted(Path(line).name for line in shown.stdout.split())
+    assert names == ["gripper-2d.png", "gripper-3d.png", "suction-2d-view0.png", "suction-3d.png"]
+    assert Image.open(pictures / "gripper-3d.png").size[0] > 500
+
+
+def test_contact_sheet(tmp_path):
+    sheet = tmp_path / "parts.png"
+    run("parts", "--out", str(sheet))
+    width, height = Image.open(sheet).size
+    assert width == 8 * 200 and height > 7 * 150
+
+
+def test_bad_arguments_are_reported_plainly(tmp_path):
+    result = run("show", str(tmp_path), "--out", str(tmp_path / "o"), check=False)
+    assert result.returncode == 2 and "labels.json" in result.stderr
+    assert "Traceback" not in result.stderr
+    result = run("generate", "--out", str(tmp_path), "--scenes", "0", check=False)
+    assert result.returncode == 2
