@@ -63,6 +63,12 @@ class SuctionCup(BaseModel):
         "bin's vertical the arm reaches (45 degrees)",
     )
     max_payload_kg: float = Field(0.3, gt=0, description="heaviest part the cup lifts")
+    seal_tolerance_m: float = Field(
+        0.0015,
+        gt=0,
+        description="how far the surface under the cup may depart from a plane "
+        "and still seal (a 20 mm cup seals on cylinders of over ~80 mm diameter)",
+    )
 
 
 class TwoFingerGripper(BaseModel):

@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from service.geometry import make_transform, rotation_z
-from training.annotate import face_ids, grasp_verdicts
+from service.geometry import make_transform
+from training.annotate import grasp_verdicts
 from training.annotations import BAD, GOOD, NEUTRAL
 from training.generate import GeneratorConfig, annotate_scene
-from training.parts import part_set
+from training.parts import Part, cylinder, part_set
 from training.physics import settle_in_place
-from training.render import NO_NOISE, box_mesh, look_at
+from training.render import NO_NOISE, look_at
 
 CONFIG = GeneratorConfig()
 PARTS = {p.name: p for p in part_set("known")}
@@ -19,7 +19,7 @@ R_LYING = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 
 def placed(*items):
     """Annotate parts placed by hand: (name, rotation, centre in the bin frame) each."""
-    parts = [PARTS[name] for name, _, _ in items]
+    parts = [PARTS[name] if isinstance(name, str) else name for name, _, _ in items]
     poses = np.array([make_transform(R, np.array(c, dtype=float)) for _, R, c in items])
     settled = settle_in_place(parts, poses, CONFIG.bin_size_m)
     camera = look_at(np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, 0.0]), 0.0)
@@ -116,9 +116,14 @@ def test_too_heavy_for_the_cup_is_bad_suction():
     assert (a.suction[plate] == BAD).all()
 
 
-def test_faces_split_curved_surfaces_and_merge_coplanar_triangles():
-    box = box_mesh((0.1, 0.05, 0.02), make_transform(rotation_z(0.3), np.zeros(3)), (1, 1, 1))
-    assert len(np.unique(face_ids(box))) == 6
+def test_a_gently_curved_face_seals_and_a_tight_one_does_not():
+    drum = Part("drum", "test", cylinder(0.08, 0.1), 50.0, (0.8, 0.8, 0.8))  # foam, r = 80 mm
+    a, _ = placed((drum, R_LYING, (0.0, 0.0, 0.08)))
+    assert a.suction[pixel(a, (0.0, 0.0, 0.16))] == GOOD
+    thin, _ = placed(("rod-20x120", R_LYING, (0.0, 0.0, 0.01)))  # 10 mm radius
+    rod = thin.hits.mesh_ids == 6
+    assert not (thin.suction[rod] == GOOD).any()
+    assert thin.suction[pixel(thin, (0.0, 0.007, 0.017))] == BAD
 
 
 @pytest.mark.parametrize("name", ["washer-24", "rod-8x80"])

@@ -11,26 +11,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
 from service.config import SuctionCup, TwoFingerGripper
 from service.heightmap import HeightmapGrid
 from training.annotations import BAD, GOOD, NEUTRAL
 from training.labels import GripperLine
-from training.render import Mesh, RayHits, SurfaceProbe
-
-
-def face_ids(mesh: Mesh) -> np.ndarray:
-    """(T,) index of the planar face each triangle lies on: coplanar triangles (0.1 degree,
-    0.2 mm) share one, so a cylinder's side is many narrow faces and its caps one each."""
-    v = mesh.vertices[mesh.triangles]
-    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
-    length = np.linalg.norm(n, axis=1)
-    n = n / np.maximum(length, 1e-12)[:, None]
-    d = np.einsum("tc,tc->t", n, v[:, 0])
-    key = np.rint(np.c_[n * 573.0, d / 0.0002])
-    _, inverse = np.unique(key, axis=0, return_inverse=True)
-    return inverse.ravel()
+from training.render import RayHits, SurfaceProbe
 
 
 @dataclass(frozen=True)
@@ -45,8 +31,7 @@ class PartStatus:
 def suction_mask(
     hits: RayHits,
     mesh_part: np.ndarray,
-    mesh_faces: list[np.ndarray | None],
-    K: np.ndarray,
+    probe: SurfaceProbe,
     T_bin_world: np.ndarray,
     bin_size_m: tuple[float, float, float],
     status: PartStatus,
@@ -54,62 +39,63 @@ def suction_mask(
 ) -> np.ndarray:
     """(H, W) uint8 suction classes of a camera view.
 
-    Good: on a free part light enough for the cup, a planar face extends at least the cup's
-    radius around the pixel in every direction (edges, holes, curved facets and occluding parts
-    all end a face), the normal is within reach and the cup clears the walls. Neutral: bin,
-    background, and pixels within a margin of those limits. Bad: every other part pixel.
+    Good: on a free part light enough for the cup, the cup would seal — the true surface of
+    that part lies within the seal tolerance of the contact's tangent plane everywhere on the
+    cup's disc (radius + 1 mm; probed by rays along the normal, so edges, holes, tight
+    curvature and parts lying on top all break the seal, while a gently curved face seals) —,
+    the normal is within reach (tilt margin 5 degrees) and the cup clears the walls. Neutral:
+    bin, background, and pixels that seal only with lenient limits (60 % of the radius, twice
+    the tolerance). Bad: every other part pixel.
 
-    mesh_part: (M,) part index of each mesh, -1 for bin and ground; mesh_faces: face index per
-    triangle of each part mesh (None for the others).
+    mesh_part: (M,) part index of each mesh the probe holds, -1 for bin and ground.
     """
-    mesh_part = np.append(mesh_part, -1)
-    part = mesh_part[hits.mesh_ids]
+    part = np.append(mesh_part, -1)[hits.mesh_ids]
     on_part = part >= 0
-    offsets = np.cumsum([0] + [0 if f is None else int(f.max()) + 1 for f in mesh_faces])
-    face = np.full(part.shape, -1, dtype=np.int64)
-    for m, faces in enumerate(mesh_faces):
-        if faces is None:
-            continue
-        here = hits.mesh_ids == m
-        face[here] = offsets[m] + faces[hits.triangle_ids[here]]
-    boundary = np.zeros(face.shape, dtype=bool)
-    dx = face[:, 1:] != face[:, :-1]
-    dy = face[1:, :] != face[:-1, :]
-    boundary[:, 1:] |= dx
-    boundary[:, :-1] |= dx
-    boundary[1:, :] |= dy
-    boundary[:-1, :] |= dy
-    focal = 0.5 * (K[0, 0] + K[1, 1])
-    depth = np.where(on_part, hits.depth_m, 0.0)
-    # a distance of n pixels is at least n * z / f on the surface (tilt only lengthens it)
-    edge_m = distance_transform_edt(~boundary) * depth / focal
+    R, t = T_bin_world[:3, :3], T_bin_world[:3, 3]
+    points = hits.points_world[on_part] @ R.T + t
+    normals = hits.normals_world[on_part] @ R.T
+    meshes = hits.mesh_ids[on_part]
+    r = cup.diameter_m / 2
+    tolerance = cup.seal_tolerance_m
+    strict = _seals(probe, points, normals, meshes, r + 0.001, tolerance)
+    lenient = strict | _seals(probe, points, normals, meshes, 0.6 * r, 2 * tolerance)
 
-    R = T_bin_world[:3, :3]
-    normal_z = np.einsum("c,hwc->hw", R[2], hits.normals_world)
-    tilt = np.arccos(np.clip(normal_z, -1.0, 1.0))
-    points = np.where(on_part[:, :, None], hits.points_world, 0.0)
-    points_bin = np.einsum("ij,hwj->hwi", R, points) + T_bin_world[:3, 3]
-    wall_m = np.minimum(
-        bin_size_m[0] / 2 - np.abs(points_bin[:, :, 0]),
-        bin_size_m[1] / 2 - np.abs(points_bin[:, :, 1]),
+    tilt = np.arccos(np.clip(normals[:, 2], -1.0, 1.0))
+    wall = np.minimum(
+        bin_size_m[0] / 2 - np.abs(points[:, 0]), bin_size_m[1] / 2 - np.abs(points[:, 1])
     )
-
     usable = np.append(~status.pinned & (status.mass_kg <= cup.max_payload_kg), False)
-    usable = usable[np.where(on_part, part, -1)] & on_part
-    r, margin = cup.diameter_m / 2, np.radians(5.0)
-    good = usable & (edge_m >= r + 0.001) & (tilt <= cup.max_tilt_rad - margin) & (wall_m >= r)
-    borderline = (
-        usable
-        & ~good
-        & (edge_m >= 0.6 * r)
-        & (tilt <= cup.max_tilt_rad + margin)
-        & (wall_m >= 0.5 * r)
-    )
+    usable = usable[part[on_part]]
+    margin = np.radians(5.0)
+    good = usable & strict & (tilt <= cup.max_tilt_rad - margin) & (wall >= r)
+    borderline = usable & ~good & lenient & (tilt <= cup.max_tilt_rad + margin) & (wall >= 0.5 * r)
+    classes = np.full(len(points), BAD, dtype=np.uint8)
+    classes[good] = GOOD
+    classes[borderline] = NEUTRAL
     mask = np.full(part.shape, NEUTRAL, dtype=np.uint8)
-    mask[on_part] = BAD
-    mask[good] = GOOD
-    mask[borderline] = NEUTRAL
+    mask[on_part] = classes
     return mask
+
+
+_RING = np.exp(1j * np.linspace(0.0, 2.0 * np.pi, 8, endpoint=False))
+
+
+def _seals(probe, points, normals, meshes, radius, tolerance) -> np.ndarray:
+    """(P,) bool: rays cast down the normal from 5 cm above, through two rings (radius and
+    half of it) of 8 points each, all meet the same mesh within `tolerance` of the tangent
+    plane."""
+    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(normals, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(normals, e1)
+    ring = np.concatenate([_RING, 0.5 * _RING]) * radius  # (16,) complex offsets
+    offsets = ring.real[None, :, None] * e1[:, None] + ring.imag[None, :, None] * e2[:, None]
+    lift = 0.05
+    origins = (points + lift * normals)[:, None, :] + offsets
+    directions = np.broadcast_to(-normals[:, None, :], origins.shape)
+    t, _, ids = probe.first_hit(origins.reshape(-1, 3), directions.reshape(-1, 3))
+    t, ids = t.reshape(len(points), -1), ids.reshape(len(points), -1)
+    return ((ids == meshes[:, None]) & (np.abs(lift - t) <= tolerance)).all(axis=1)
 
 
 @dataclass(frozen=True)
@@ -241,7 +227,7 @@ def _antipodal(top, uv, theta, s_max, s_min, z0, z_tip, cone_rad) -> np.ndarray:
         start = centre + ((last + side * 3.0) * res)[:, None] * closing
         origins = np.concatenate([np.c_[start, z_tip + f * (z0 - z_tip)] for f in levels])
         inward = np.tile(np.c_[-side * closing, np.zeros(len(uv))], (len(levels), 1))
-        t, normals = top.probe.first_hit(origins, inward)
+        t, normals, _ = top.probe.first_hit(origins, inward)
         t = t.reshape(len(levels), -1)
         first = np.argmin(t, axis=0)
         n = normals.reshape(len(levels), -1, 3)[first, columns]

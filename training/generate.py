@@ -21,7 +21,7 @@ from service.config import EndEffectorConfig
 from service.geometry import invert, make_transform, rotation_z
 from service.heightmap import HeightmapGrid
 from service.scene import Scene, View, write_scene
-from training.annotate import BinTop, PartStatus, face_ids, gripper_lines, suction_mask
+from training.annotate import BinTop, PartStatus, gripper_lines, suction_mask
 from training.annotations import write_pat
 from training.dataset import (
     GripperLabels,
@@ -128,13 +128,12 @@ def annotate_scene(
     rendered = time.perf_counter()
 
     status = part_status(parts, settled)
-    faces = [face_ids(m) if p >= 0 else None for m, p in zip(meshes, mesh_part, strict=True)]
     ee = config.end_effectors
+    probe = SurfaceProbe(meshes, T_world_bin, threads=1)
     mask = suction_mask(
         hits,
         np.array(mesh_part),
-        faces,
-        K,
+        probe,
         invert(T_world_bin),
         config.bin_size_m,
         status,
@@ -143,7 +142,7 @@ def annotate_scene(
     padded = HeightmapGrid(L, W, config.heightmap_resolution_m, margin_m=0.03)
     top, ids = cast_down(meshes, T_world_bin, padded, H + 0.3, threads=1)
     part_map = np.append(np.array(mesh_part), -1)[ids]
-    bin_top = BinTop(top, part_map, padded, SurfaceProbe(meshes, T_world_bin, threads=1))
+    bin_top = BinTop(top, part_map, padded, probe)
     lines = gripper_lines(bin_top, status, ee.gripper, rng)
     done = time.perf_counter()
     return AnnotatedScene(

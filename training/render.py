@@ -117,7 +117,11 @@ def part_mesh(part: Part, T_world_part: np.ndarray) -> Mesh:
             m = o3d.geometry.TriangleMesh.create_box(*(2 * np.array(p.size)))
             m.translate(-np.array(p.size))
         elif p.kind == "cylinder":
-            m = o3d.geometry.TriangleMesh.create_cylinder(p.size[0], 2 * p.size[1], resolution=24)
+            # facets at most ~4 mm wide, so that curved faces stay smooth at the cup's scale
+            segments = int(np.clip(np.ceil(2 * np.pi * p.size[0] / 0.004), 24, 128))
+            m = o3d.geometry.TriangleMesh.create_cylinder(
+                p.size[0], 2 * p.size[1], resolution=segments
+            )
         elif p.kind == "sphere":
             m = o3d.geometry.TriangleMesh.create_sphere(p.size[0], resolution=10)
         else:
@@ -350,18 +354,22 @@ class SurfaceProbe:
 
     def __init__(self, meshes: list[Mesh], T_world_bin: np.ndarray, threads: int = 0) -> None:
         self.scene = raycasting_scene(meshes)
+        self.count = len(meshes)
         self.T_world_bin = T_world_bin
         self.threads = threads
 
     def first_hit(
         self, origins_bin: np.ndarray, directions_bin: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(N,) distance (inf: no hit) and (N, 3) unit surface normal in the bin frame."""
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N,) distance (inf: no hit), (N, 3) unit surface normal in the bin frame and (N,)
+        index of the mesh hit (len(meshes) where none)."""
         R, t = self.T_world_bin[:3, :3], self.T_world_bin[:3, 3]
         rays = np.concatenate([origins_bin @ R.T + t, directions_bin @ R.T], axis=1)
         hit = self.scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)), nthreads=self.threads)
         normals = hit["primitive_normals"].numpy().astype(np.float64) @ R
-        return hit["t_hit"].numpy().astype(np.float64), normals
+        t = hit["t_hit"].numpy().astype(np.float64)
+        ids = np.where(np.isfinite(t), hit["geometry_ids"].numpy().astype(np.int64), self.count)
+        return t, normals, ids
 
 
 def _speckle(points: np.ndarray, scale_m: float = 0.003) -> np.ndarray:

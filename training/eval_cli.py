@@ -1,0 +1,155 @@
+"""`graspd-eval`: the paper's precision figures for a method on the dataset's test sets."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from PIL import Image
+
+from service.config import EndEffectorConfig, PipelineConfig
+from service.errors import GraspdError
+from training.cache import cached_scenes
+from training.evaluate import baseline_scorer, evaluate
+from training.metrics import TOP_PERCENT
+from training.pictures import line_chart
+from training.stats import scene_folders
+
+SPLIT_NAMES = {"test1": "Test 1 (known parts)", "test2": "Test 2 (novel parts)"}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="graspd-eval",
+        description="Evaluate grasp scoring as the paper does (Sec. 3.4): top-1 and top-1 %% "
+        "precision (99th percentile) and the precision over the best p %% of points, pooled over "
+        "a test split, mean +- std over runs with different point samplings. Scenes are "
+        "preprocessed by the service's pipeline once and cached under DATA/cache.",
+    )
+    parser.add_argument("--data", type=Path, required=True, help="dataset folder (manifest.json)")
+    parser.add_argument(
+        "--method",
+        choices=["baseline"],
+        default="baseline",
+        help="scorer: baseline = the service's non-learned scorer (default)",
+    )
+    parser.add_argument(
+        "--effector",
+        nargs="+",
+        choices=["suction", "gripper"],
+        default=["suction", "gripper"],
+        help="end effectors (default both)",
+    )
+    parser.add_argument(
+        "--splits",
+        nargs="+",
+        choices=sorted(SPLIT_NAMES),
+        default=sorted(SPLIT_NAMES),
+        help="test splits (default test1 test2)",
+    )
+    parser.add_argument("--runs", type=int, default=5, help="samplings per scene (default 5)")
+    parser.add_argument("--points", type=int, default=8192, help="points sampled (default 8192)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("eval"),
+        help="folder for eval.json, eval.md and the plots (default eval)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=int(os.environ.get("GRASPD_WORKERS", "0")) or os.cpu_count() or 1,
+        help="processes for preprocessing (default: all cores; env GRASPD_WORKERS)",
+    )
+    return parser
+
+
+def run(args: argparse.Namespace) -> dict:
+    manifest = args.data / "manifest.json"
+    if not manifest.exists():
+        raise GraspdError(f"{manifest}: no such file; --data must be a graspd-data folder")
+    end_effectors = EndEffectorConfig.model_validate(
+        json.loads(manifest.read_text())["generator"]["end_effectors"]
+    )
+    by_split: dict[str, list[Path]] = {}
+    for folder, split in scene_folders(args.data):
+        by_split.setdefault(split, []).append(folder)
+    results: dict = {
+        "method": args.method,
+        "runs": args.runs,
+        "points": args.points,
+        "end_effectors": end_effectors.model_dump(),
+        "results": {},
+    }
+    for split in args.splits:
+        folders = by_split.get(split, [])
+        if not folders:
+            raise GraspdError(f"{args.data}: no {split} scenes")
+        scenes = cached_scenes(folders, args.data / "cache", PipelineConfig(), args.workers)
+        for effector in args.effector:
+            start = time.perf_counter()
+            scorer = baseline_scorer(effector, end_effectors)
+            figures = evaluate(scenes, effector, scorer, args.runs, args.points)
+            figures["seconds"] = time.perf_counter() - start
+            results["results"].setdefault(effector, {})[split] = figures
+    return results
+
+
+def markdown(results: dict) -> str:
+    lines = [
+        f"Method: {results['method']}; {results['runs']} runs of {results['points']} sampled "
+        "points per scene; precision pooled over each test set, mean ± std over runs.",
+        "",
+        "| end effector | test set | scenes | top-1 | top-1 % | "
+        + " | ".join(f"top {p} %" for p in TOP_PERCENT[1:])
+        + " |",
+        "|---|---|---|---|---|" + "---|" * (len(TOP_PERCENT) - 1),
+    ]
+    for effector, splits in results["results"].items():
+        for split, f in splits.items():
+            cells = [_pm(f["top1"]), _pm(f["top1_percent"])]
+            cells += [_pm(f["curve"][str(p)]) for p in TOP_PERCENT[1:]]
+            lines.append(
+                f"| {effector} | {SPLIT_NAMES[split]} | {f['scenes']} | " + " | ".join(cells) + " |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def _pm(stat: dict) -> str:
+    return f"{stat['mean']:.3f} ± {stat['std']:.3f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        results = run(args)
+    except GraspdError as exc:
+        print(f"graspd-eval: {exc}", file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "eval.json").write_text(json.dumps(results, indent=2) + "\n")
+    table = markdown(results)
+    (args.out / "eval.md").write_text(table)
+    for effector, splits in results["results"].items():
+        series = {
+            SPLIT_NAMES[s]: (list(TOP_PERCENT), [f["curve"][str(p)]["mean"] for p in TOP_PERCENT])
+            for s, f in splits.items()
+        }
+        chart = line_chart(
+            series,
+            f"{effector}: precision of the best p % of points ({results['method']})",
+            "best p % of each scene's points",
+            "precision",
+        )
+        Image.fromarray(chart).save(args.out / f"precision-{effector}.png")
+    print(table)
+    print(f"wrote {args.out / 'eval.json'}, {args.out / 'eval.md'} and the plots")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
