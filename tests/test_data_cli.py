@@ -77,3 +77,49 @@ def test_bad_arguments_are_reported_plainly(tmp_path):
     assert "Traceback" not in result.stderr
     result = run("generate", "--out", str(tmp_path), "--scenes", "0", check=False)
     assert result.returncode == 2
+
+
+@pytest.mark.slow
+def test_eval_writes_the_papers_figures_for_the_baseline(tmp_path):
+    data = tmp_path / "data"
+    run("generate", "--out", str(data), "--scenes", "5", "--seed", "2", "--workers", "1")
+    out = tmp_path / "eval"
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "training.eval_cli",
+            "--data",
+            str(data),
+            "--splits",
+            "test1",
+            "--runs",
+            "2",
+            "--out",
+            str(out),
+            "--workers",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr
+    figures = json.loads((out / "eval.json").read_text())
+    for effector, rows in (("suction", 1), ("gripper", 16)):
+        f = figures["results"][effector]["test1"]
+        assert f["scenes"] == rows  # one test scene; the gripper counts each rotation
+        assert len(f["top1"]["runs"]) == 2
+        assert set(f["curve"]) == {"1", "2", "5", "10", "20", "30", "50"}
+    assert "| suction | Test 1 (known parts) | 1 |" in (out / "eval.md").read_text()
+    assert Image.open(out / "precision-gripper.png").size == (640, 420)
+    assert list((data / "cache").glob("*.npz"))
+    missing = subprocess.run(
+        [sys.executable, "-m", "training.eval_cli", "--data", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
+    assert missing.returncode == 2 and "manifest.json" in missing.stderr

@@ -113,8 +113,9 @@ def markdown(results: dict) -> str:
         for split, f in splits.items():
             cells = [_pm(f["top1"]), _pm(f["top1_percent"])]
             cells += [_pm(f["curve"][str(p)]) for p in TOP_PERCENT[1:]]
+            count = f["scenes"] if effector == "suction" else f"{f['scenes'] // 16} x 16"
             lines.append(
-                f"| {effector} | {SPLIT_NAMES[split]} | {f['scenes']} | " + " | ".join(cells) + " |"
+                f"| {effector} | {SPLIT_NAMES[split]} | {count} | " + " | ".join(cells) + " |"
             )
     return "\n".join(lines) + "\n"
 

@@ -13,6 +13,7 @@ from service.config import EndEffectorConfig
 from service.pipeline import sample_indices
 from training.cache import CachedScene
 from training.metrics import Precision, mean_std
+from training.progress import Progress
 
 Scorer = Callable[[CachedScene, np.ndarray], np.ndarray]
 """Suction: (M,) scores of the sampled points; gripper: (16, M)."""
@@ -36,9 +37,11 @@ def evaluate(
 ) -> dict:
     """Precision figures (mean +- std over `runs` samplings) of one method on one test set."""
     summaries = []
+    progress = Progress(runs * len(scenes), f"{effector} scenes scored")
     for run in range(runs):
         precision = Precision()
         for i, scene in enumerate(scenes):
+            progress.step()
             labels = scene.suction if effector == "suction" else scene.gripper
             if labels is None:
                 continue
@@ -51,4 +54,5 @@ def evaluate(
                 for k in range(labels.shape[0]):
                     precision.add(scores[k], labels[k, sample])
         summaries.append(precision.summary())
+    progress.close()
     return mean_std(summaries)
