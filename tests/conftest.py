@@ -44,3 +44,13 @@ def rendered():
 def sample_scene() -> Path:
     """The scene bundled with the service (a rendered bin of 12 objects)."""
     return Path(__file__).resolve().parent.parent / "service" / "samples" / "bin-scene"
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory) -> Path:
+    """Five generated known-part scenes (four train, one test1), made once per session."""
+    from training.generate import GeneratorConfig, generate
+
+    out = tmp_path_factory.mktemp("tiny") / "data"
+    generate(out, 5, "known", 2, GeneratorConfig(), workers=1)
+    return out

@@ -80,9 +80,8 @@ def test_bad_arguments_are_reported_plainly(tmp_path):
 
 
 @pytest.mark.slow
-def test_eval_writes_the_papers_figures_for_the_baseline(tmp_path):
-    data = tmp_path / "data"
-    run("generate", "--out", str(data), "--scenes", "5", "--seed", "2", "--workers", "1")
+def test_eval_writes_the_papers_figures_for_the_baseline(tmp_path, tiny_dataset):
+    data = tiny_dataset
     out = tmp_path / "eval"
     result = subprocess.run(
         [

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -12,6 +11,7 @@ import numpy as np
 from PIL import Image
 
 from service.errors import GraspdError
+from training.workers import add_workers_option
 
 
 def _generate(args: argparse.Namespace) -> int:
@@ -141,12 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--parts", choices=["known", "novel"], default="known", help="part set (default known)"
     )
     gen.add_argument("--seed", type=int, default=0, help="base seed of the set (default 0)")
-    gen.add_argument(
-        "--workers",
-        type=int,
-        default=int(os.environ.get("GRASPD_WORKERS", "0")) or None,
-        help="parallel processes (default: all cores; env GRASPD_WORKERS)",
-    )
+    add_workers_option(gen, "generating")
     gen.set_defaults(func=_generate)
 
     show = sub.add_parser(
@@ -195,13 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if getattr(args, "func", None) is _generate:
-        from training.generate import default_workers
-
-        args.workers = args.workers or default_workers()
-        if args.scenes < 1:
-            print("graspd-data: --scenes must be at least 1", file=sys.stderr)
-            return 2
+    if getattr(args, "func", None) is _generate and args.scenes < 1:
+        print("graspd-data: --scenes must be at least 1", file=sys.stderr)
+        return 2
     try:
         return args.func(args)
     except (GraspdError, ValueError) as exc:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -14,10 +13,11 @@ from PIL import Image
 from service.config import EndEffectorConfig, PipelineConfig
 from service.errors import GraspdError
 from training.cache import cached_scenes
-from training.evaluate import baseline_scorer, evaluate
+from training.evaluate import baseline_scorer, evaluate, model_scorer
 from training.metrics import TOP_PERCENT
 from training.pictures import line_chart
 from training.stats import scene_folders
+from training.workers import add_workers_option
 
 SPLIT_NAMES = {"test1": "Test 1 (known parts)", "test2": "Test 2 (novel parts)"}
 
@@ -33,10 +33,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--data", type=Path, required=True, help="dataset folder (manifest.json)")
     parser.add_argument(
         "--method",
-        choices=["baseline"],
+        choices=["baseline", "model"],
         default="baseline",
-        help="scorer: baseline = the service's non-learned scorer (default)",
+        help="scorer: baseline = the service's non-learned scorer (default); model = a trained "
+        "network (--model)",
     )
+    parser.add_argument("--model", type=Path, help="training run folder (graspd-train --out)")
     parser.add_argument(
         "--effector",
         nargs="+",
@@ -59,12 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=Path("eval"),
         help="folder for eval.json, eval.md and the plots (default eval)",
     )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=int(os.environ.get("GRASPD_WORKERS", "0")) or os.cpu_count() or 1,
-        help="processes for preprocessing (default: all cores; env GRASPD_WORKERS)",
-    )
+    add_workers_option(parser, "preprocessing")
     return parser
 
 
@@ -85,14 +82,20 @@ def run(args: argparse.Namespace) -> dict:
         "end_effectors": end_effectors.model_dump(),
         "results": {},
     }
+    scorers = {e: baseline_scorer(e, end_effectors) for e in args.effector}
+    if args.method == "model":
+        if args.model is None or not (args.model / "checkpoint.pt").exists():
+            raise GraspdError("--method model needs --model RUN (a folder with checkpoint.pt)")
+        effector, scorer = model_scorer(args.model)
+        scorers = {effector: scorer}
+        results["model"] = str(args.model)
     for split in args.splits:
         folders = by_split.get(split, [])
         if not folders:
             raise GraspdError(f"{args.data}: no {split} scenes")
         scenes = cached_scenes(folders, args.data / "cache", PipelineConfig(), args.workers)
-        for effector in args.effector:
+        for effector, scorer in scorers.items():
             start = time.perf_counter()
-            scorer = baseline_scorer(effector, end_effectors)
             figures = evaluate(scenes, effector, scorer, args.runs, args.points)
             figures["seconds"] = time.perf_counter() - start
             results["results"].setdefault(effector, {})[split] = figures

@@ -5,6 +5,7 @@ mean and standard deviation over runs. A method is a scorer: (scene, sample) -> 
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -56,3 +57,31 @@ def evaluate(
         summaries.append(precision.summary())
     progress.close()
     return mean_std(summaries)
+
+
+def model_scorer(run: Path) -> tuple[str, Scorer]:
+    """The end effector of a training run folder and a scorer from its network: the softmax
+    probability of "good". The fast variant's gripper shares one xyz graph over the 16
+    rotations; the paper variant runs them one by one."""
+    import torch
+
+    from training.train import MODEL_GOOD, features, load_model
+
+    model, config = load_model(run)
+
+    def score(scene: CachedScene, sample: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            if config.effector == "suction":
+                x = torch.from_numpy(features(scene, sample, "suction", None, 0.0))[None]
+                return torch.softmax(model(x), dim=-1)[0, :, MODEL_GOOD].numpy()
+            xs = torch.from_numpy(
+                np.stack([features(scene, sample, "gripper", k, 0.0) for k in range(16)])
+            )
+            if config.variant == "fast":
+                graph = model.graph(xs[:1, :, :3]).expand(16, -1, -1)
+                logits = model(xs, graph)
+            else:
+                logits = torch.cat([model(xs[k : k + 1]) for k in range(16)])
+            return torch.softmax(logits, dim=-1)[:, :, MODEL_GOOD].numpy()
+
+    return config.effector, score

@@ -367,9 +367,3 @@ def _record(totals: dict, log, name: str, t: SceneTimings) -> None:
         totals[key] += value
     log.write(json.dumps({"scene": name, **{k: round(v, 3) for k, v in t.__dict__.items()}}) + "\n")
     log.flush()
-
-
-def default_workers() -> int:
-    return (
-        len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    )
