@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from service.config import SuctionCup, TwoFingerGripper
 from service.grasps import GRIPPER_ANGLES, closing_direction, gripper_angle_rad
-from service.heightmap import HeightmapGrid, fill_holes, heightmap
+from service.heightmap import HeightmapGrid, fill_holes, heightmap, sample_nearest
 
 
 def suction_scores(
@@ -72,7 +72,7 @@ def gripper_scores(
     p = points_bin[query]
     uv = grid.to_pixel(p[:, :2])
     around = maximum_filter(np.where(np.isinf(height), -np.inf, height), size=5)
-    peak = p[:, 2] >= sample_map(around, uv) - 0.003
+    peak = p[:, 2] >= sample_nearest(around, uv) - 0.003
 
     t, w = gripper.finger_thickness_m, gripper.finger_width_m
     along = np.linspace(-t / 2, t / 2, 3)
@@ -91,16 +91,10 @@ def gripper_scores(
             for side in (-1.0, 1.0):
                 centre = uv + side * (opening / 2 + t / 2) * d
                 footprint = centre[:, None, None, :] + offsets[None]
-                reach = np.minimum(reach, p[:, 2] - sample_map(height, footprint).max(axis=(1, 2)))
+                reach = np.minimum(
+                    reach, p[:, 2] - sample_nearest(height, footprint).max(axis=(1, 2))
+                )
             depth = np.clip(reach, 0.0, gripper.finger_depth_m) / gripper.finger_depth_m
             best = np.maximum(best, np.where(reach >= gripper.min_depth_m, depth, 0.0))
         scores[k] = np.where(peak, best, 0.0)
     return np.concatenate([scores, scores]) if half != n else scores
-
-
-def sample_map(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Nearest-pixel values of a (rows, cols) `image` at continuous pixels (..., 2)."""
-    rows, cols = image.shape
-    u = np.clip(np.rint(uv[..., 0]), 0, cols - 1).astype(np.int64)
-    v = np.clip(np.rint(uv[..., 1]), 0, rows - 1).astype(np.int64)
-    return image[v, u]

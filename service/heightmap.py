@@ -72,6 +72,15 @@ def heightmap(
     return height.reshape(rows, cols), color.reshape(rows, cols, 3)
 
 
+def sample_nearest(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Values of a (rows, cols) image at the pixels nearest to continuous (..., 2) (u, v),
+    clamped to the image."""
+    rows, cols = image.shape[:2]
+    u = np.clip(np.rint(uv[..., 0]), 0, cols - 1).astype(np.int64)
+    v = np.clip(np.rint(uv[..., 1]), 0, rows - 1).astype(np.int64)
+    return image[v, u]
+
+
 def fill_holes(
     height: np.ndarray, color: np.ndarray, passes: int = 2
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.config import SuctionCup, TwoFingerGripper
-from service.heightmap import HeightmapGrid
+from service.heightmap import HeightmapGrid, sample_nearest
 from training.annotations import BAD, GOOD, NEUTRAL
 from training.labels import GripperLine
 from training.render import RayHits, SurfaceProbe
@@ -112,10 +112,7 @@ class BinTop:
 
     def at(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Height and part index at continuous pixels (N, 2)."""
-        rows, cols = self.height.shape
-        ui = np.clip(np.rint(uv[:, 0]), 0, cols - 1).astype(np.int64)
-        vi = np.clip(np.rint(uv[:, 1]), 0, rows - 1).astype(np.int64)
-        return self.height[vi, ui], self.part_map[vi, ui]
+        return sample_nearest(self.height, uv), sample_nearest(self.part_map, uv)
 
 
 @dataclass(frozen=True)

@@ -101,8 +101,8 @@ def _heightmap(args: argparse.Namespace) -> int:
     L, W, H = result.bin_size_m
     grid = HeightmapGrid(L, W, args.resolution)
     write_heightmap_images(args.scene, scene, result.T_world_bin, grid)
-    labels = user_labels_spec([v.color for v in spec.views], result.T_world_bin, (L, W, H))
-    labels.gripper = labels.gripper.model_copy(update={"resolution_m": args.resolution})
+    colors = [v.color for v in spec.views]
+    labels = user_labels_spec(colors, result.T_world_bin, (L, W, H), args.resolution)
     if (args.scene / LABELS_FILE).exists() and not args.force:
         raise GraspdError(f"{args.scene / LABELS_FILE} exists; --force replaces it")
     write_labels(args.scene, labels)

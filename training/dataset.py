@@ -46,6 +46,8 @@ from training.labels import (
 )
 
 LABELS_FILE = "labels.json"
+MANIFEST_FILE = "manifest.json"
+"""A dataset folder's record of its scenes, seeds, splits and generator settings."""
 HEIGHTMAP_IMAGE = "heightmap.png"
 HEIGHTMAP_DEPTH = "heightmap.depth.png"
 VIA_FILE = "gripper_via.json"
@@ -190,7 +192,10 @@ def write_labels(
 
 
 def user_labels_spec(
-    color_images: list[str], T_world_bin: np.ndarray, bin_size_m: tuple[float, float, float]
+    color_images: list[str],
+    T_world_bin: np.ndarray,
+    bin_size_m: tuple[float, float, float],
+    resolution_m: float,
 ) -> LabelsSpec:
     """labels.json for a user's scene: the files the two tools will save to."""
     return LabelsSpec(
@@ -198,5 +203,9 @@ def user_labels_spec(
         suction=SuctionLabels(
             masks={i: pat_mask_name(name) for i, name in enumerate(color_images)}
         ),
-        gripper=GripperLabels(bin_size_m=tuple(bin_size_m), T_world_bin=T_world_bin.tolist()),
+        gripper=GripperLabels(
+            bin_size_m=tuple(bin_size_m),
+            T_world_bin=T_world_bin.tolist(),
+            resolution_m=resolution_m,
+        ),
     )

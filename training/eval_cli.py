@@ -13,6 +13,7 @@ from PIL import Image
 from service.config import EndEffectorConfig, PipelineConfig
 from service.errors import GraspdError
 from training.cache import cached_scenes
+from training.dataset import MANIFEST_FILE
 from training.evaluate import baseline_scorer, evaluate, model_scorer
 from training.metrics import TOP_PERCENT
 from training.pictures import line_chart
@@ -66,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> dict:
-    manifest = args.data / "manifest.json"
+    manifest = args.data / MANIFEST_FILE
     if not manifest.exists():
         raise GraspdError(f"{manifest}: no such file; --data must be a graspd-data folder")
     end_effectors = EndEffectorConfig.model_validate(

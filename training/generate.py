@@ -24,6 +24,7 @@ from service.scene import Scene, View, write_scene
 from training.annotate import BinTop, PartStatus, gripper_lines, suction_mask
 from training.annotations import write_pat
 from training.dataset import (
+    MANIFEST_FILE,
     GripperLabels,
     LabelsSpec,
     SuctionLabels,
@@ -52,7 +53,6 @@ from training.render import (
 
 SET_CODES = {"known": 1, "novel": 2}
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-MANIFEST = "manifest.json"
 
 
 class GeneratorConfig(BaseModel):
@@ -277,7 +277,7 @@ def split_of(parts: str, count: int, base_seed: int, test_fraction: float) -> li
 
 def plan(out: Path, count: int, parts: str, base_seed: int, config: GeneratorConfig) -> dict:
     """Merge this set into the dataset manifest (refusing to mix parameters)."""
-    path = out / MANIFEST
+    path = out / MANIFEST_FILE
     manifest = (
         json.loads(path.read_text()) if path.exists() else {"format": "dataset/v1", "sets": {}}
     )

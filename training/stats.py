@@ -8,14 +8,12 @@ from pathlib import Path
 import numpy as np
 
 from training.annotations import BAD, GOOD, NEUTRAL
-from training.dataset import LABELS_FILE, load_labelled_scene
-
-MANIFEST = "manifest.json"
+from training.dataset import LABELS_FILE, MANIFEST_FILE, load_labelled_scene
 
 
 def scene_folders(root: Path) -> list[tuple[Path, str]]:
     """(folder, split) of every labelled scene under `root`, in manifest order when there is one."""
-    manifest = root / MANIFEST
+    manifest = root / MANIFEST_FILE
     if manifest.exists():
         content = json.loads(manifest.read_text())
         found = []
