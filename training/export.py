@@ -1,0 +1,60 @@
+"""ONNX export of the affordance networks, for the service (which runs them with onnxruntime and
+never needs torch).
+
+Inputs and outputs, float32:
+- suction: `features` (1, N, 9) = bin-frame xyz (m), rgb (0-1), normal -> `affordance` (1, N),
+  the probability of "good" per point;
+- gripper: `features` (16, N, 6) = the 16 rotated clouds' xyz (m) and rgb, rotation k turned
+  by -k * 22.5 degrees about z (service.grasps) -> `affordance` (16, N). The fast variant builds
+  its xyz graph once, from the first cloud, for all 16 (rotation about z leaves it unchanged).
+N is dynamic (at least k times the largest dilation: 208 points for suction, 96 for gripper).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from training.models import DeepGCN
+from training.train import MODEL_GOOD
+
+OPSET = 18
+
+
+class Affordance(nn.Module):
+    """A network with its output reduced to the probability of "good"; the fast variant
+    shares one graph over the batch (the rotated copies of one cloud)."""
+
+    def __init__(self, model: DeepGCN, share_graph: bool) -> None:
+        super().__init__()
+        self.model = model.eval()
+        self.share_graph = share_graph and model.variant == "fast"
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        graph = None
+        if self.share_graph:
+            graph = self.model.graph(features[:1, :, :3]).expand(features.shape[0], -1, -1)
+        return torch.softmax(self.model(features, graph), dim=-1)[..., MODEL_GOOD]
+
+
+def export(model: DeepGCN, effector: str, path: Path, points: int = 2048) -> Path:
+    """Write `model` as ONNX (opset 18, dynamic point count)."""
+    wrapper = Affordance(model, share_graph=effector == "gripper")
+    batch = 1 if effector == "suction" else 16
+    channels = 9 if effector == "suction" else 6
+    example = torch.rand(batch, points, channels)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with torch.no_grad():
+        torch.onnx.export(
+            wrapper,
+            (example,),
+            str(path),
+            input_names=["features"],
+            output_names=["affordance"],
+            dynamic_axes={"features": {1: "points"}, "affordance": {1: "points"}},
+            opset_version=OPSET,
+            dynamo=False,
+        )
+    return path
