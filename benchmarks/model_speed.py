@@ -1,7 +1,8 @@
-"""Forward-pass latency of the DeepGCN networks in torch on this CPU, both variants, at the
-paper's 8192 points: suction (14 layers, one cloud) and gripper (7 layers, all 16 rotations).
+"""Forward-pass latency of the DeepGCN networks on this CPU, both variants, at the paper's
+8192 points: suction (14 layers, one cloud) and gripper (7 layers, all 16 rotations), in torch
+and, with --onnx, exported and run by onnxruntime as the service will.
 
-    python benchmarks/model_speed.py [--runs 3] [--points 8192]
+    python benchmarks/model_speed.py [--runs 3] [--points 8192] [--onnx]
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--points", type=int, default=8192)
+    parser.add_argument("--onnx", action="store_true", help="also time onnxruntime")
     args = parser.parse_args()
     torch.manual_seed(0)
     n = args.points
@@ -39,6 +41,9 @@ def main() -> None:
     for variant in ("fast", "paper"):
         s, g = measure(variant, n, args.runs)
         print(f"{variant}: suction {s:.2f}, gripper x16 {g:.2f}, both {s + g:.2f}")
+        if args.onnx:
+            s, g = measure_onnx(variant, n, args.runs)
+            print(f"{variant}, onnxruntime: suction {s:.2f}, gripper x16 {g:.2f}, both {s + g:.2f}")
 
 
 def measure(variant: str, n: int, runs: int) -> tuple[float, float]:
@@ -56,6 +61,28 @@ def measure(variant: str, n: int, runs: int) -> tuple[float, float]:
 
     with torch.no_grad():
         return timed(lambda: suction(cloud), runs), timed(all_rotations, runs)
+
+
+def measure_onnx(variant: str, n: int, runs: int) -> tuple[float, float]:
+    """The same through ONNX export and onnxruntime (default CPU threads)."""
+    import tempfile
+    from pathlib import Path
+
+    import onnxruntime as ort
+
+    from training.export import export
+
+    with tempfile.TemporaryDirectory() as folder:
+        times = []
+        for effector, model, shape in (
+            ("suction", suction_model(variant), (1, n, 9)),
+            ("gripper", gripper_model(variant), (16, n, 6)),
+        ):
+            path = export(model.eval(), effector, Path(folder) / f"{effector}.onnx")
+            session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+            x = torch.rand(*shape).numpy()
+            times.append(timed(lambda s=session, x=x: s.run(None, {"features": x}), runs))
+    return times[0], times[1]
 
 
 if __name__ == "__main__":
