@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw
 
-from service.geometry import invert, transform_points
+from service.geometry import project as project_points
+from service.geometry import transform_points
 from service.scene import View
 
 RIM_COLOR = (40, 230, 60)
@@ -15,14 +16,8 @@ AXES_COLORS = ((230, 40, 40), (40, 230, 60), (40, 120, 250))
 
 def project(view: View, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pixel coordinates (N, 2) of world points, and (N,) True where in front of the camera."""
-    p = transform_points(invert(view.T_world_camera), points_world)
-    front = p[:, 2] > 1e-3
-    z = np.where(front, p[:, 2], 1.0)
-    uv = np.stack(
-        [view.K[0, 0] * p[:, 0] / z + view.K[0, 2], view.K[1, 1] * p[:, 1] / z + view.K[1, 2]],
-        axis=1,
-    )
-    return uv, front
+    uv, z = project_points(view.K, view.T_world_camera, points_world)
+    return uv, z > 1e-3
 
 
 def draw_bin(

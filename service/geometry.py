@@ -62,3 +62,15 @@ def is_rigid(T: np.ndarray, tol: float = 1e-3) -> bool:
         and np.allclose(R.T @ R, np.eye(3), atol=tol)
         and np.linalg.det(R) > 0
     )
+
+
+def project(
+    K: np.ndarray, T_world_camera: np.ndarray, points_world: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2) pixel coordinates of (N, 3) world points in a pinhole camera, and (N,) their
+    depth along its optical axis (m); the pixels mean nothing where the depth is not positive."""
+    p = transform_points(invert(T_world_camera), points_world)
+    z = p[:, 2]
+    safe = np.where(np.abs(z) > 1e-12, z, 1.0)
+    uv = np.stack([K[0, 0] * p[:, 0] / safe + K[0, 2], K[1, 1] * p[:, 1] / safe + K[1, 2]], axis=1)
+    return uv, z

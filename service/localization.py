@@ -30,7 +30,14 @@ from scipy.spatial import cKDTree
 
 from service.config import LocalizationConfig
 from service.errors import BinNotFoundError
-from service.geometry import along, invert, make_transform, rotate_vectors, transform_points
+from service.geometry import (
+    along,
+    invert,
+    make_transform,
+    project,
+    rotate_vectors,
+    transform_points,
+)
 from service.pointcloud import nearby_normals, voxel_downsample
 from service.scene import View
 
@@ -796,14 +803,11 @@ def _fit_quality(
     matched = np.zeros(len(model), bool)
     error = np.full(len(model), np.inf)
     for view in views:
-        p = transform_points(invert(view.T_world_camera), model)
+        uv, z = project(view.K, view.T_world_camera, model)
         to_camera = view.T_world_camera[:3, 3] - model
         distance = np.linalg.norm(to_camera, axis=1)
         cos = np.einsum("ij,ij->i", normals, to_camera) / np.maximum(distance, 1e-9)
-        z = p[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.rint(view.K[0, 0] * p[:, 0] / z + view.K[0, 2])
-            v = np.rint(view.K[1, 1] * p[:, 1] / z + view.K[1, 2])
+        u, v = np.rint(uv[:, 0]), np.rint(uv[:, 1])
         height, width = view.size
         ok = (cos > 0.3) & (z > 0.05) & (u >= 0) & (u < width) & (v >= 0) & (v < height)
         index = np.flatnonzero(ok)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from service.geometry import invert, transform_points
+from service.geometry import project
 from service.grasps import GRIPPER_ANGLES, angle_index
 from service.heightmap import HeightmapGrid
 from service.scene import View
@@ -83,11 +83,8 @@ def suction_point_labels(
                 f"suction mask of view {i} is {mask.shape[1]}x{mask.shape[0]} pixels, its image "
                 f"{view.size[1]}x{view.size[0]}"
             )
-        p = transform_points(invert(view.T_world_camera), points_world)
-        z = p[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.rint(view.K[0, 0] * p[:, 0] / z + view.K[0, 2])
-            v = np.rint(view.K[1, 1] * p[:, 1] / z + view.K[1, 2])
+        uv, z = project(view.K, view.T_world_camera, points_world)
+        u, v = np.rint(uv[:, 0]), np.rint(uv[:, 1])
         h, w = view.size
         seen = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
         ui, vi = np.where(seen, u, 0).astype(np.int64), np.where(seen, v, 0).astype(np.int64)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-from service.geometry import invert, make_transform, rotation_z, transform_points
+from service.geometry import invert, make_transform, project, rotation_z, transform_points
 from service.heightmap import HeightmapGrid
 from service.scene import Scene, View, write_scene
 from training.parts import Part, quat_matrix
@@ -250,11 +250,10 @@ def bin_in_view(
     corners = np.array(
         [[sx * (L / 2 + t), sy * (W / 2 + t), H] for sx in (-1, 1) for sy in (-1, 1)]
     )
-    p = transform_points(invert(T_world_camera) @ T_world_bin, corners)
-    if (p[:, 2] <= 0).any():
+    uv, z = project(K, T_world_camera, transform_points(T_world_bin, corners))
+    if (z <= 0).any():
         return False
-    u = K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2]
-    v = K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2]
+    u, v = uv[:, 0], uv[:, 1]
     width, height = image_size
     return bool(
         (u >= margin_px).all()
