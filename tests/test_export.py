@@ -50,3 +50,71 @@ def test_fast_variant_runs_the_same_in_onnxruntime(tmp_path, effector, channels,
             best_torch = set(np.argsort(-expected[row])[:top])
             best_onnx = set(np.argsort(-got[row])[:top])
             assert len(best_torch & best_onnx) >= 0.8 * top
+
+
+@pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
+def test_multi_angle_gripper_exports_one_cloud_to_sixteen_rows(tmp_path):
+    torch.manual_seed(1)
+    model = DeepGCN(6, 3, "fast", k=8, channels=16, angles=16).eval()
+    path = export(model, "gripper", tmp_path / "gripper.onnx", points=400)
+    x = torch.rand(1, 500, 6)
+    with torch.no_grad():
+        expected = torch.softmax(model(x), dim=-1)[0, :, :, 0].T.numpy()
+    got = session(path).run(None, {"features": x.numpy()})[0]
+    assert not model.training  # exporting leaves the network as it was
+    assert got.shape == (16, 500)
+    np.testing.assert_allclose(got, expected, atol=1e-4)
+
+
+@pytest.fixture(scope="module")
+def real_cloud(realdata):
+    """2048 sampled points of a real SR300 scene, preprocessed by the service."""
+    from service.pipeline import preprocess, sample_indices
+    from service.scene import load_scene
+
+    result = preprocess(load_scene(realdata / "arc-suction"))
+    idx, _ = sample_indices(len(result.points_bin), 2048, 0)
+    return result.points_bin[idx], result.colors[idx], result.normals_bin[idx]
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
+@pytest.mark.parametrize("variant", ["fast", "paper"])
+@pytest.mark.parametrize("effector", ["suction", "gripper"])
+def test_onnx_ranks_a_real_scene_as_torch_does(tmp_path, real_cloud, variant, effector):
+    """The paper-sized networks: the best 1 % of a real scene's points are the same points in
+    onnxruntime and torch. The paper variant may flip near-tied feature-space neighbours,
+    which spread through its dynamic layers: measured 0.55 of them shared for the 14-layer
+    suction net, 0.9-1.0 per rotation for the 7-layer gripper (fast: 1.0); chance is 0.01."""
+    from service.inference import AffordanceModel, network_input
+    from training.models import gripper_model, suction_model
+
+    torch.manual_seed(0)
+    model = (suction_model if effector == "suction" else gripper_model)(variant).eval()
+    path = export(model, effector, tmp_path / "m.onnx")
+    got = AffordanceModel(path, effector, "per-rotation").scores(*real_cloud)
+    x = torch.from_numpy(network_input(effector, "per-rotation", *real_cloud))
+    with torch.no_grad():
+        expected = Affordance(model, share_graph=effector == "gripper")(x).numpy()
+    expected = expected[0] if effector == "suction" else expected
+    rows = [(got, expected)] if effector == "suction" else list(zip(got, expected, strict=True))
+    top = len(real_cloud[0]) // 100
+    overlaps = [len(set(np.argsort(-g)[:top]) & set(np.argsort(-e)[:top])) / top for g, e in rows]
+    assert min(overlaps) >= (0.95 if variant == "fast" else 0.3), overlaps
+
+
+@pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
+def test_half_stored_weights_halve_the_file_and_keep_the_ranking(tmp_path):
+    from training.export import store_half
+
+    torch.manual_seed(2)
+    model = DeepGCN(9, 3, "fast", k=8, channels=32).eval()
+    full = export(model, "suction", tmp_path / "full.onnx", points=400)
+    half = store_half(export(model, "suction", tmp_path / "half.onnx", points=400))
+    assert half.stat().st_size < 0.6 * full.stat().st_size
+    x = np.random.default_rng(0).random((1, 1000, 9), dtype=np.float32)
+    a = session(full).run(None, {"features": x})[0][0]
+    b = session(half).run(None, {"features": x})[0][0]
+    np.testing.assert_allclose(b, a, atol=5e-3)
+    top = set(np.argsort(-a)[:20]) & set(np.argsort(-b)[:20])
+    assert len(top) >= 18

@@ -87,3 +87,28 @@ def test_a_small_network_learns_a_separable_labelling(variant):
         optimiser.step()
         losses.append(loss.item())
     assert sum(losses[-5:]) / 5 < 0.5 * sum(losses[:5]) / 5
+
+
+def test_the_global_feature_share_is_the_concatenated_layer():
+    """Computing the global feature's share of the first prediction layer once per cloud gives
+    the layer on [global, local] as the paper writes it."""
+    torch.manual_seed(4)
+    model = DeepGCN(6, 3, "fast", k=8, channels=16).eval()
+    x = torch.rand(2, 200, 6)
+    captured = {}
+    model.fusion.register_forward_hook(lambda m, i, o: captured.update(local=i[0], fused=o))
+    with torch.no_grad():
+        got = model(x)
+        local = captured["local"]
+        fused = captured["fused"].max(dim=1, keepdim=True).values.expand(-1, local.shape[1], -1)
+        expected = model.prediction(torch.cat([fused, local], dim=-1))
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_the_multi_angle_head_gives_three_logits_per_angle():
+    torch.manual_seed(5)
+    model = gripper_model("fast", "multi-angle").eval()
+    with torch.no_grad():
+        out = model(torch.rand(1, 300, 6))
+    assert out.shape == (1, 300, 16, 3) and torch.isfinite(out).all()
+    assert len(model.blocks) == 6

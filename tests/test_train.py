@@ -61,3 +61,31 @@ def test_train_checkpoints_resumes_and_evaluates(tmp_path, tiny_dataset, effecto
     figures = json.loads((out / "eval.json").read_text())
     assert list(figures["results"]) == [effector]
     assert figures["results"][effector]["test1"]["scenes"] == (1 if effector == "suction" else 16)
+
+
+def test_multi_angle_labels_follow_the_turned_cloud(tiny_dataset):
+    """The multi-angle head's sample for rotation k is the per-rotation sample k (same cloud)
+    with angle a labelled as the scene's angle (a + k) mod 16: angle 0 is what the per-rotation
+    model is taught for k."""
+    import numpy as np
+
+    from service.config import PipelineConfig
+    from training.cache import cached_scenes
+    from training.stats import scene_folders
+    from training.train import training_batch
+
+    folders = [f for f, split in scene_folders(tiny_dataset) if split == "train"]
+    scenes = cached_scenes(folders, tiny_dataset / "cache", PipelineConfig())
+    multi = TrainConfig(effector="gripper", head="multi-angle", batch=3, points=256)
+    single = multi.model_copy(update={"head": "per-rotation"})
+    xm, ym = training_batch(scenes, multi, np.random.default_rng(7))
+    xs, ys = training_batch(scenes, single, np.random.default_rng(7))
+    assert xm.shape == (3, 256, 6) and ym.shape == (3, 256, 16)
+    torch.testing.assert_close(xm, xs, rtol=0, atol=0)
+    assert torch.equal(ym[:, :, 0], ys)
+    assert not torch.equal(ym[:, :, 0], ym[:, :, 4])  # other angles carry other labels
+
+
+def test_suction_has_no_multi_angle_head():
+    with pytest.raises(ValueError, match="gripper head"):
+        TrainConfig(effector="suction", head="multi-angle")

@@ -124,6 +124,23 @@ def markdown(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def write_plots(results: dict, folder: Path) -> None:
+    """precision-EFFECTOR.png: precision over the best p % of points, per test set (the
+    paper's Figs. 11, 13, 16, 18)."""
+    for effector, splits in results["results"].items():
+        series = {
+            SPLIT_NAMES[s]: (list(TOP_PERCENT), [f["curve"][str(p)]["mean"] for p in TOP_PERCENT])
+            for s, f in splits.items()
+        }
+        chart = line_chart(
+            series,
+            f"{effector}: precision of the best p % of points ({results['method']})",
+            "best p % of each scene's points",
+            "precision",
+        )
+        Image.fromarray(chart).save(folder / f"precision-{effector}.png")
+
+
 def _pm(stat: dict) -> str:
     return f"{stat['mean']:.3f} ± {stat['std']:.3f}"
 
@@ -139,18 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "eval.json").write_text(json.dumps(results, indent=2) + "\n")
     table = markdown(results)
     (args.out / "eval.md").write_text(table)
-    for effector, splits in results["results"].items():
-        series = {
-            SPLIT_NAMES[s]: (list(TOP_PERCENT), [f["curve"][str(p)]["mean"] for p in TOP_PERCENT])
-            for s, f in splits.items()
-        }
-        chart = line_chart(
-            series,
-            f"{effector}: precision of the best p % of points ({results['method']})",
-            "best p % of each scene's points",
-            "precision",
-        )
-        Image.fromarray(chart).save(args.out / f"precision-{effector}.png")
+    write_plots(results, args.out)
     print(table)
     print(f"wrote {args.out / 'eval.json'}, {args.out / 'eval.md'} and the plots")
     return 0

@@ -11,6 +11,7 @@ import numpy as np
 
 from service.baseline import gripper_scores, suction_scores
 from service.config import EndEffectorConfig
+from service.inference import AffordanceModel
 from service.pipeline import sample_indices
 from training.cache import CachedScene
 from training.metrics import Precision, mean_std
@@ -61,8 +62,9 @@ def evaluate(
 
 def model_scorer(run: Path) -> tuple[str, Scorer]:
     """The end effector of a training run folder and a scorer from its network: the softmax
-    probability of "good". The fast variant's gripper shares one xyz graph over the 16
-    rotations; the paper variant runs them one by one."""
+    probability of "good". The multi-angle gripper head scores all 16 angles from one pass;
+    the per-rotation fast variant shares one xyz graph over the 16 rotated clouds; the paper
+    variant runs them one by one."""
     import torch
 
     from training.train import MODEL_GOOD, features, load_model
@@ -74,6 +76,9 @@ def model_scorer(run: Path) -> tuple[str, Scorer]:
             if config.effector == "suction":
                 x = torch.from_numpy(features(scene, sample, "suction", None, 0.0))[None]
                 return torch.softmax(model(x), dim=-1)[0, :, MODEL_GOOD].numpy()
+            if config.head == "multi-angle":
+                x = torch.from_numpy(features(scene, sample, "gripper", 0, 0.0))[None]
+                return torch.softmax(model(x), dim=-1)[0, :, :, MODEL_GOOD].T.numpy()
             xs = torch.from_numpy(
                 np.stack([features(scene, sample, "gripper", k, 0.0) for k in range(16)])
             )
@@ -81,7 +86,12 @@ def model_scorer(run: Path) -> tuple[str, Scorer]:
                 graph = model.graph(xs[:1, :, :3]).expand(16, -1, -1)
                 logits = model(xs, graph)
             else:
-                logits = torch.cat([model(xs[k : k + 1]) for k in range(16)])
+                logits = torch.cat([model(xs[k : k + 4]) for k in range(0, 16, 4)])
             return torch.softmax(logits, dim=-1)[:, :, MODEL_GOOD].numpy()
 
     return config.effector, score
+
+
+def onnx_scorer(model: AffordanceModel) -> Scorer:
+    """A shipped network through onnxruntime, exactly as the service runs it."""
+    return lambda s, idx: model.scores(s.points_bin[idx], s.colors[idx], s.normals_bin[idx])

@@ -6,7 +6,9 @@ Inputs and outputs, float32:
   the probability of "good" per point;
 - gripper: `features` (16, N, 6) = the 16 rotated clouds' xyz (m) and rgb, rotation k turned
   by -k * 22.5 degrees about z (service.grasps) -> `affordance` (16, N). The fast variant builds
-  its xyz graph once, from the first cloud, for all 16 (rotation about z leaves it unchanged).
+  its xyz graph once, from the first cloud, for all 16 (rotation about z leaves it unchanged);
+- gripper, multi-angle head: `features` (1, N, 6), the unrotated cloud -> `affordance` (16, N),
+  row k the probability of "good" for gripper angle k.
 N is dynamic (at least k times the largest dilation: 208 points for suction, 96 for gripper).
 """
 
@@ -36,13 +38,15 @@ class Affordance(nn.Module):
         graph = None
         if self.share_graph:
             graph = self.model.graph(features[:1, :, :3]).expand(features.shape[0], -1, -1)
-        return torch.softmax(self.model(features, graph), dim=-1)[..., MODEL_GOOD]
+        good = torch.softmax(self.model(features, graph), dim=-1)[..., MODEL_GOOD]
+        return good[0].T if self.model.angles > 1 else good
 
 
 def export(model: DeepGCN, effector: str, path: Path, points: int = 2048) -> Path:
     """Write `model` as ONNX (opset 18, dynamic point count)."""
-    wrapper = Affordance(model, share_graph=effector == "gripper")
-    batch = 1 if effector == "suction" else 16
+    wrapper = Affordance(model, share_graph=effector == "gripper").eval()  # the exporter
+    # restores the wrapper's mode afterwards: a training-mode wrapper would leave `model` training
+    batch = 16 if effector == "gripper" and model.angles == 1 else 1
     channels = 9 if effector == "suction" else 6
     example = torch.rand(batch, points, channels)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -57,4 +61,40 @@ def export(model: DeepGCN, effector: str, path: Path, points: int = 2048) -> Pat
             opset_version=OPSET,
             dynamo=False,
         )
+    return path
+
+
+def store_half(path: Path) -> Path:
+    """Rewrite `path` with its weight matrices stored as float16 and cast back to float32 when
+    the session loads (onnxruntime folds the casts): half the file, float32 arithmetic."""
+    import numpy as np
+    import onnx
+    from onnx import numpy_helper
+
+    graph_model = onnx.load(str(path))
+    graph = graph_model.graph
+    casts, kept = [], []
+    for init in graph.initializer:
+        array = numpy_helper.to_array(init)
+        if array.dtype != np.float32 or array.ndim < 2:
+            kept.append(init)
+            continue
+        half = numpy_helper.from_array(array.astype(np.float16), f"{init.name}.float16")
+        kept.append(half)
+        casts.append(
+            onnx.helper.make_node(
+                "Cast",
+                [half.name],
+                [init.name],
+                to=onnx.TensorProto.FLOAT,
+                name=f"{init.name}.cast",
+            )
+        )
+    del graph.initializer[:]
+    graph.initializer.extend(kept)
+    nodes = casts + list(graph.node)
+    del graph.node[:]
+    graph.node.extend(nodes)
+    onnx.checker.check_model(graph_model)
+    onnx.save(graph_model, str(path))
     return path

@@ -11,6 +11,10 @@ graphs:
   (rotation about z leaves it unchanged, so the 16 gripper rotations share it too), and each
   EdgeConv evaluated from per-point linear terms and a max over gathered neighbours — the same
   function as the edge-wise layer on that graph, without a convolution per edge.
+
+Gripper heads: "per-rotation" (the paper: one pass per each of the 16 rotated clouds, 3
+logits per point) or "multi-angle" (one pass over the unrotated cloud, 16 x 3 logits per
+point, one set per gripper angle): 16 times less computation for the same backbone.
 """
 
 from __future__ import annotations
@@ -20,7 +24,10 @@ from typing import Literal
 import torch
 from torch import nn
 
+from service.grasps import GRIPPER_ANGLES
+
 Variant = Literal["paper", "fast"]
+GripperHead = Literal["per-rotation", "multi-angle"]
 
 
 def sorted_neighbours(x: torch.Tensor, count: int) -> torch.Tensor:
@@ -104,7 +111,12 @@ class EdgeConv(nn.Module):
 
 class DeepGCN(nn.Module):
     """Head EdgeConv on xyz, L - 1 residual EdgeConv blocks with growing dilation, fusion to
-    1024 with a global max, and a per-point prediction 512 -> 256 -> dropout -> classes."""
+    1024 with a global max, and a per-point prediction 512 -> 256 -> dropout -> classes (per
+    angle when `angles` > 1).
+
+    The first prediction layer sees [global feature, local features]; the global feature is
+    the same for every point of a cloud, so its share of that layer is computed once per
+    cloud (the same function, about a third less arithmetic per point)."""
 
     def __init__(
         self,
@@ -116,10 +128,12 @@ class DeepGCN(nn.Module):
         classes: int = 3,
         epsilon: float = 0.2,
         dropout: float = 0.3,
+        angles: int = 1,
     ) -> None:
         super().__init__()
         fast = variant == "fast"
         self.variant, self.k, self.layers, self.epsilon = variant, k, layers, epsilon
+        self.angles, self.classes = angles, classes
         self.head = EdgeConv(in_channels, channels, fast)
         self.blocks = nn.ModuleList(EdgeConv(channels, channels, fast) for _ in range(layers - 1))
         self.fusion = nn.Sequential(nn.Linear(channels * layers, 1024), _PointNorm(1024), nn.ReLU())
@@ -131,7 +145,7 @@ class DeepGCN(nn.Module):
             _PointNorm(256),
             nn.ReLU(),
             nn.Dropout(dropout),
-            nn.Linear(256, classes),
+            nn.Linear(256, classes * angles),
         )
 
     def graph(self, xyz: torch.Tensor) -> torch.Tensor:
@@ -139,8 +153,9 @@ class DeepGCN(nn.Module):
         return sorted_neighbours(xyz, self.k * max(self.layers - 1, 1))
 
     def forward(self, features: torch.Tensor, graph: torch.Tensor | None = None) -> torch.Tensor:
-        """(B, N, C) -> (B, N, classes) logits. `graph`: a precomputed `graph(xyz)` (fast
-        variant), e.g. shared by rotated copies of one cloud."""
+        """(B, N, C) -> (B, N, classes) logits, or (B, N, angles, classes) when angles > 1.
+        `graph`: a precomputed `graph(xyz)` (fast variant), e.g. shared by rotated copies of
+        one cloud."""
         xyz = features[..., :3]
         stochastic = self.training
         if self.variant == "fast":
@@ -157,8 +172,14 @@ class DeepGCN(nn.Module):
             h = block(h, idx) + h
             outputs.append(h)
         local = torch.cat(outputs, dim=-1)
-        fused = self.fusion(local).max(dim=1, keepdim=True).values
-        return self.prediction(torch.cat([fused.expand(-1, local.shape[1], -1), local], dim=-1))
+        fused = self.fusion(local).max(dim=1, keepdim=True).values  # (B, 1, 1024)
+        first = self.prediction[0]
+        width = fused.shape[-1]
+        per_cloud = fused @ first.weight[:, :width].T + first.bias  # (B, 1, 512)
+        logits = self.prediction[1:](local @ first.weight[:, width:].T + per_cloud)
+        if self.angles == 1:
+            return logits
+        return logits.reshape(*logits.shape[:2], self.angles, self.classes)
 
 
 class _PointNorm(nn.Module):
@@ -177,6 +198,7 @@ def suction_model(variant: Variant = "paper") -> DeepGCN:
     return DeepGCN(9, 14, variant)
 
 
-def gripper_model(variant: Variant = "paper") -> DeepGCN:
-    """The paper's gripper network: 7 layers on 6-D features (xyz, rgb), one pass per rotation."""
-    return DeepGCN(6, 7, variant)
+def gripper_model(variant: Variant = "paper", head: GripperHead = "per-rotation") -> DeepGCN:
+    """The paper's gripper network: 7 layers on 6-D features (xyz, rgb), one pass per rotation;
+    or the same backbone with a head predicting all 16 angles from one pass."""
+    return DeepGCN(6, 7, variant, angles=1 if head == "per-rotation" else GRIPPER_ANGLES)

@@ -7,21 +7,24 @@ from __future__ import annotations
 
 import csv
 import json
+import platform
 import time
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from service.config import PipelineConfig
 from service.geometry import rotation_z
-from service.grasps import GRIPPER_ANGLES, rotate_for_angle
+from service.grasps import GRIPPER_ANGLES
+from service.inference import gripper_features, suction_features
 from service.pipeline import sample_indices
 from training.annotations import BAD, GOOD
 from training.cache import CachedScene, cached_scenes
-from training.models import DeepGCN, Variant, gripper_model, suction_model
+from training.generate import code_version
+from training.models import DeepGCN, GripperHead, Variant, gripper_model, suction_model
 from training.progress import Progress
 from training.stats import scene_folders
 
@@ -38,6 +41,9 @@ class TrainConfig(BaseModel):
 
     effector: Literal["suction", "gripper"]
     variant: Variant = "fast"
+    head: GripperHead = Field(
+        "per-rotation", description="gripper only: per-rotation passes or one multi-angle pass"
+    )
     steps: int = Field(1000, ge=1)
     batch: int | None = Field(None, ge=1, description="default: 2 suction, 6 gripper")
     points: int = Field(8192, ge=16)
@@ -48,6 +54,12 @@ class TrainConfig(BaseModel):
     seed: int = 0
     checkpoint_every: int = Field(100, ge=1)
 
+    @model_validator(mode="after")
+    def _head_is_for_the_gripper(self) -> TrainConfig:
+        if self.effector == "suction" and self.head != "per-rotation":
+            raise ValueError("head: multi-angle is a gripper head; suction has one output")
+        return self
+
     def batch_size(self) -> int:
         return self.batch or (2 if self.effector == "suction" else 6)
 
@@ -55,8 +67,10 @@ class TrainConfig(BaseModel):
         return self.decay_every or (20000 if self.effector == "suction" else 50000)
 
 
-def make_model(effector: str, variant: Variant) -> DeepGCN:
-    return suction_model(variant) if effector == "suction" else gripper_model(variant)
+def make_model(config: TrainConfig) -> DeepGCN:
+    if config.effector == "suction":
+        return suction_model(config.variant)
+    return gripper_model(config.variant, config.head)
 
 
 def to_model_classes(labels: np.ndarray) -> np.ndarray:
@@ -75,14 +89,17 @@ def features(
     xyz, rgb = scene.points_bin[sample], scene.colors[sample]
     if effector == "suction":
         R = rotation_z(angle)
-        return np.c_[xyz @ R.T, rgb, scene.normals_bin[sample] @ R.T].astype(np.float32)
-    return np.c_[rotate_for_angle(xyz, rotation), rgb].astype(np.float32)
+        return suction_features(xyz @ R.T, rgb, scene.normals_bin[sample] @ R.T)
+    return gripper_features(xyz, rgb, rotation)
 
 
 def training_batch(
     scenes: list[CachedScene], config: TrainConfig, rng: np.random.Generator
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """A batch of fresh samples: (B, M, C) features and (B, M) output-channel labels."""
+    """A batch of fresh samples: (B, M, C) features and (B, M) output-channel labels, or
+    (B, M, 16) for the multi-angle head. The multi-angle head sees the cloud turned to a random
+    one of the 16 rotations with its labels shifted to match: exact, since the angles are
+    22.5 degrees apart."""
     xs, ys = [], []
     for _ in range(config.batch_size()):
         scene = scenes[int(rng.integers(len(scenes)))]
@@ -92,7 +109,12 @@ def training_batch(
             y = scene.suction[sample]
         else:
             k = int(rng.integers(GRIPPER_ANGLES))
-            x, y = features(scene, sample, "gripper", k, 0.0), scene.gripper[k, sample]
+            x = features(scene, sample, "gripper", k, 0.0)
+            if config.head == "multi-angle":
+                shifted = (np.arange(GRIPPER_ANGLES) + k) % GRIPPER_ANGLES
+                y = scene.gripper[shifted][:, sample].T
+            else:
+                y = scene.gripper[k, sample]
         xs.append(x)
         ys.append(to_model_classes(y))
     return torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ys))
@@ -106,14 +128,15 @@ def train(data: Path, out: Path, config: TrainConfig, workers: int = 1) -> dict:
         raise ValueError(f"{data}: no train scenes")
     scenes = cached_scenes(folders, data / "cache", PipelineConfig(), workers)
     torch.manual_seed(config.seed)
-    model = make_model(config.effector, config.variant)
+    model = make_model(config)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr, betas=(config.beta1, 0.999))
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, config.decay_steps(), config.decay)
     step, elapsed = 0, 0.0
     checkpoint = out / CHECKPOINT
     if checkpoint.exists():
         state = torch.load(checkpoint, weights_only=False)
-        if _identity(state["config"]) != _identity(config.model_dump()):
+        saved = TrainConfig.model_validate(state["config"]).model_dump()  # new fields: defaults
+        if _identity(saved) != _identity(config.model_dump()):
             raise ValueError(f"{checkpoint} is a run with other settings; use another --out")
         model.load_state_dict(state["model"])
         optimiser.load_state_dict(state["optimiser"])
@@ -159,8 +182,24 @@ def train(data: Path, out: Path, config: TrainConfig, workers: int = 1) -> dict:
     progress.close()
     log.close()
     if last:
+        last.update(hardware=hardware(), code_version=code_version())
         (out / "summary.json").write_text(json.dumps(last, indent=2) + "\n")
     return json.loads((out / "summary.json").read_text())
+
+
+def hardware() -> str:
+    """The machine training runs on, as a model card states it."""
+    cpu = platform.processor() or platform.machine()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.exists():
+        names = [
+            ln.split(":", 1)[1].strip()
+            for ln in cpuinfo.read_text().splitlines()
+            if ln.startswith("model name")
+        ]
+        cpu = names[0] if names else cpu
+    device = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no accelerator"
+    return f"{cpu}, {torch.get_num_threads()} torch threads, {device}, torch {torch.__version__}"
 
 
 def _save(path: Path, model, optimiser, schedule, step: int, elapsed: float, config) -> None:
@@ -190,6 +229,6 @@ def load_model(run: Path) -> tuple[DeepGCN, TrainConfig]:
     """The trained network of a run folder, in eval mode."""
     state = torch.load(run / CHECKPOINT, weights_only=False)
     config = TrainConfig.model_validate(state["config"])
-    model = make_model(config.effector, config.variant)
+    model = make_model(config)
     model.load_state_dict(state["model"])
     return model.eval(), config

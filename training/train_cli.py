@@ -31,6 +31,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="fast",
         help="graph: paper = dynamic feature-space k-NN, fast = one xyz graph",
     )
+    parser.add_argument(
+        "--head",
+        choices=["per-rotation", "multi-angle"],
+        default="per-rotation",
+        help="gripper: per-rotation = the paper's pass per rotated cloud (default); "
+        "multi-angle = one pass predicting all 16 angles",
+    )
     parser.add_argument("--steps", type=int, default=1000, help="total steps (default 1000)")
     parser.add_argument("--batch", type=int, help="clouds per step (default 2 suction, 6 gripper)")
     parser.add_argument("--points", type=int, default=8192, help="points per cloud (8192)")
@@ -53,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         config = TrainConfig(
             effector=args.effector,
             variant=args.variant,
+            head=args.head,
             steps=args.steps,
             batch=args.batch,
             points=args.points,

@@ -1,0 +1,84 @@
+"""Model cards: `graspd-export` turns a run into an ONNX file scored through onnxruntime and
+a card that pins it; the cards shipped in models/ are valid, name trained networks and load."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from service.inference import AffordanceModel
+from service.model_card import ModelCardError, find_cards, load_card
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
+
+
+@pytest.fixture(scope="module")
+def both_tests_dataset(tiny_dataset, tmp_path_factory):
+    """The tiny dataset plus one novel-part scene, so that Test 1 and Test 2 both exist."""
+    from training.generate import GeneratorConfig, generate
+
+    out = tmp_path_factory.mktemp("both") / "data"
+    shutil.copytree(tiny_dataset, out)
+    generate(out, 1, "novel", 3, GeneratorConfig(), workers=1)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
+@pytest.mark.parametrize(
+    ("effector", "head"), [("suction", "per-rotation"), ("gripper", "multi-angle")]
+)
+def test_export_writes_a_card_that_pins_its_onnx(tmp_path, both_tests_dataset, effector, head):
+    from training.export_cli import main as export_main
+    from training.train import TrainConfig, train
+
+    run = tmp_path / "run"
+    train(
+        both_tests_dataset,
+        run,
+        TrainConfig(effector=effector, head=head, steps=2, batch=1, points=256),
+    )
+    models, report = tmp_path / "models", tmp_path / "report"
+    args = [str(run), "--data", str(both_tests_dataset), "--out", str(models)]
+    args += ["--runs", "2", "--report", str(report), "--workers", "1"]
+    assert export_main(args) == 0
+    card = load_card(models / f"{effector}.json")
+    assert (card.effector, card.head, card.points, card.training.steps) == (effector, head, 256, 2)
+    assert card.evaluation.test1.scenes * card.evaluation.test2.scenes > 0
+    assert len(card.evaluation.test1.top1.runs) == 2
+    assert "256 points per cloud instead of 8192 (CPU time)" in card.training.deviations_from_paper
+    assert "torch threads" in card.training.hardware
+    assert set(card.training.data.scenes) == {"train", "test1", "test2"}
+    assert (report / "eval.md").exists() and (report / f"precision-{effector}.png").exists()
+    assert find_cards(models) == {effector: card}
+
+    network = AffordanceModel.from_card(card, models)
+    rng = np.random.default_rng(0)
+    cloud = rng.uniform(-0.2, 0.2, (300, 3)), rng.uniform(0, 1, (300, 3)), rng.normal(size=(300, 3))
+    scores = network.scores(*cloud)
+    assert scores.shape == ((300,) if effector == "suction" else (16, 300))
+    assert ((scores >= 0) & (scores <= 1)).all()
+
+    onnx_file = models / f"{effector}.onnx"
+    onnx_file.write_bytes(onnx_file.read_bytes() + b"\0")
+    with pytest.raises(ModelCardError, match="not the file the card describes"):
+        load_card(models / f"{effector}.json")
+
+
+def test_a_broken_card_says_what_is_wrong(tmp_path):
+    (tmp_path / "suction.json").write_text(json.dumps({"name": "suction", "points": -1}))
+    with pytest.raises(ModelCardError, match=r"suction.json: .*points"):
+        load_card(tmp_path / "suction.json")
+
+
+def test_the_shipped_models_are_trained_cards_that_load():
+    cards = find_cards(MODELS)
+    assert set(cards) == {"suction", "gripper"}
+    for card in cards.values():
+        assert card.training.steps >= 100  # a trained network, not an initialisation
+        assert card.evaluation.runs == 5
+        assert card.evaluation.test1.top1.mean > 0.5
+        assert (MODELS / card.onnx.file).stat().st_size < 8_000_000
+        AffordanceModel.from_card(card, MODELS)
