@@ -7,6 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import onnxruntime as ort
 
 from service.grasps import GRIPPER_ANGLES, rotate_for_angle
 from service.model_card import ModelCard
@@ -45,8 +46,6 @@ class AffordanceModel:
     """One ONNX network loaded once; `scores` is safe to call from several threads."""
 
     def __init__(self, path: Path, effector: str, head: str, threads: int = 0) -> None:
-        import onnxruntime as ort
-
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
         self.effector, self.head = effector, head

@@ -68,7 +68,8 @@ def deviations(config: TrainConfig, model_variant: str) -> list[str]:
     out = ["weights stored as float16 in the ONNX file (arithmetic in float32)"]
     if config.points != PAPER_POINTS:
         out.append(f"{config.points} points per cloud instead of {PAPER_POINTS} (CPU time)")
-    out.append(f"{config.steps} steps (CPU budget; the learning rate never decayed)")
+    if config.steps < config.decay_steps():
+        out.append(f"{config.steps} steps (CPU budget; the learning rate never decayed)")
     if model_variant == "fast":
         out.append("fast variant: one dilated xyz k-NN graph shared by all layers")
     if config.head == "multi-angle":
@@ -89,8 +90,8 @@ def architecture(model) -> Architecture:
         graph=graph,
         dilation="1, 1, 2, ..., L-1; stochastic (epsilon 0.2) while training",
         fusion_channels=model.fusion[0].out_features,
-        prediction_channels=[512, 256],
-        dropout=0.3,
+        prediction_channels=[model.prediction[0].out_features, model.prediction[3].out_features],
+        dropout=model.prediction[6].p,
         parameters=sum(p.numel() for p in model.parameters()),
     )
 
