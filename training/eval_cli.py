@@ -26,8 +26,8 @@ SPLIT_NAMES = {"test1": "Test 1 (known parts)", "test2": "Test 2 (novel parts)"}
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="graspd-eval",
-        description="Evaluate grasp scoring as the paper does (Sec. 3.4): top-1 and top-1 %% "
-        "precision (99th percentile) and the precision over the best p %% of points, pooled over "
+        description="Evaluate grasp scoring as the paper does (Sec. 3.4): top-1 and top-1 % "
+        "precision (99th percentile) and the precision over the best p % of points, pooled over "
         "a test split, mean +- std over runs with different point samplings. Scenes are "
         "preprocessed by the service's pipeline once and cached under DATA/cache.",
     )
