@@ -12,6 +12,9 @@ import onnxruntime as ort
 from service.grasps import GRIPPER_ANGLES, rotate_for_angle
 from service.model_card import ModelCard
 
+SUCTION_FEATURES = ["x", "y", "z", "r", "g", "b", "nx", "ny", "nz"]
+GRIPPER_FEATURES = ["x", "y", "z", "r", "g", "b"]
+
 
 def suction_features(
     points_bin: np.ndarray, colors: np.ndarray, normals_bin: np.ndarray

@@ -17,7 +17,7 @@ from training.dataset import MANIFEST_FILE
 from training.evaluate import baseline_scorer, evaluate, model_scorer
 from training.metrics import TOP_PERCENT
 from training.pictures import line_chart
-from training.stats import scene_folders
+from training.stats import folders_by_split
 from training.workers import add_workers_option
 
 SPLIT_NAMES = {"test1": "Test 1 (known parts)", "test2": "Test 2 (novel parts)"}
@@ -73,9 +73,7 @@ def run(args: argparse.Namespace) -> dict:
     end_effectors = EndEffectorConfig.model_validate(
         json.loads(manifest.read_text())["generator"]["end_effectors"]
     )
-    by_split: dict[str, list[Path]] = {}
-    for folder, split in scene_folders(args.data):
-        by_split.setdefault(split, []).append(folder)
+    by_split = folders_by_split(args.data)
     results: dict = {
         "method": args.method,
         "runs": args.runs,
@@ -124,6 +122,16 @@ def markdown(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def write_report(results: dict, folder: Path) -> str:
+    """eval.json, eval.md and the plots in `folder`; returns the Markdown table."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "eval.json").write_text(json.dumps(results, indent=2) + "\n")
+    table = markdown(results)
+    (folder / "eval.md").write_text(table)
+    write_plots(results, folder)
+    return table
+
+
 def write_plots(results: dict, folder: Path) -> None:
     """precision-EFFECTOR.png: precision over the best p % of points, per test set (the
     paper's Figs. 11, 13, 16, 18)."""
@@ -152,11 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     except GraspdError as exc:
         print(f"graspd-eval: {exc}", file=sys.stderr)
         return 2
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "eval.json").write_text(json.dumps(results, indent=2) + "\n")
-    table = markdown(results)
-    (args.out / "eval.md").write_text(table)
-    write_plots(results, args.out)
+    table = write_report(results, args.out)
     print(table)
     print(f"wrote {args.out / 'eval.json'}, {args.out / 'eval.md'} and the plots")
     return 0

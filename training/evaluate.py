@@ -11,7 +11,7 @@ import numpy as np
 
 from service.baseline import gripper_scores, suction_scores
 from service.config import EndEffectorConfig
-from service.inference import AffordanceModel
+from service.inference import AffordanceModel, network_input
 from service.pipeline import sample_indices
 from training.cache import CachedScene
 from training.metrics import Precision, mean_std
@@ -61,33 +61,27 @@ def evaluate(
 
 
 def model_scorer(run: Path) -> tuple[str, Scorer]:
-    """The end effector of a training run folder and a scorer from its network: the softmax
-    probability of "good". The multi-angle gripper head scores all 16 angles from one pass;
-    the per-rotation fast variant shares one xyz graph over the 16 rotated clouds; the paper
-    variant runs them one by one."""
+    """The end effector of a training run folder and a scorer from its network in torch: the
+    function its ONNX export computes (`training.export.Affordance`), on the service's network
+    input. The paper variant's 16 gripper rotations go 4 at a time (their feature-space
+    distances are 16 x N x N)."""
     import torch
 
-    from training.train import MODEL_GOOD, features, load_model
+    from training.export import Affordance
+    from training.train import load_model
 
     model, config = load_model(run)
+    network = Affordance(model, share_graph=config.effector == "gripper")
 
     def score(scene: CachedScene, sample: np.ndarray) -> np.ndarray:
+        cloud = scene.points_bin[sample], scene.colors[sample], scene.normals_bin[sample]
+        x = torch.from_numpy(network_input(config.effector, config.head, *cloud))
         with torch.no_grad():
-            if config.effector == "suction":
-                x = torch.from_numpy(features(scene, sample, "suction", None, 0.0))[None]
-                return torch.softmax(model(x), dim=-1)[0, :, MODEL_GOOD].numpy()
-            if config.head == "multi-angle":
-                x = torch.from_numpy(features(scene, sample, "gripper", 0, 0.0))[None]
-                return torch.softmax(model(x), dim=-1)[0, :, :, MODEL_GOOD].T.numpy()
-            xs = torch.from_numpy(
-                np.stack([features(scene, sample, "gripper", k, 0.0) for k in range(16)])
-            )
-            if config.variant == "fast":
-                graph = model.graph(xs[:1, :, :3]).expand(16, -1, -1)
-                logits = model(xs, graph)
+            if config.variant == "paper" and len(x) > 1:
+                out = torch.cat([network(chunk) for chunk in x.split(4)])
             else:
-                logits = torch.cat([model(xs[k : k + 4]) for k in range(0, 16, 4)])
-            return torch.softmax(logits, dim=-1)[:, :, MODEL_GOOD].numpy()
+                out = network(x)
+        return out[0].numpy() if config.effector == "suction" else out.numpy()
 
     return config.effector, score
 

@@ -16,7 +16,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+import onnx
 import torch
+from onnx import numpy_helper
 from torch import nn
 
 from training.models import DeepGCN
@@ -67,10 +70,6 @@ def export(model: DeepGCN, effector: str, path: Path, points: int = 2048) -> Pat
 def store_half(path: Path) -> Path:
     """Rewrite `path` with its weight matrices stored as float16 and cast back to float32 when
     the session loads (onnxruntime folds the casts): half the file, float32 arithmetic."""
-    import numpy as np
-    import onnx
-    from onnx import numpy_helper
-
     graph_model = onnx.load(str(path))
     graph = graph_model.graph
     casts, kept = [], []

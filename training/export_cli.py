@@ -11,7 +11,7 @@ from pathlib import Path
 
 from service.config import PipelineConfig
 from service.errors import GraspdError
-from service.inference import AffordanceModel
+from service.inference import GRIPPER_FEATURES, SUCTION_FEATURES, AffordanceModel
 from service.model_card import (
     Architecture,
     Evaluation,
@@ -25,10 +25,10 @@ from service.model_card import (
 )
 from training.cache import cached_scenes
 from training.dataset import MANIFEST_FILE
-from training.eval_cli import markdown, write_plots
+from training.eval_cli import write_report
 from training.evaluate import evaluate, onnx_scorer
 from training.export import OPSET, export, store_half
-from training.stats import scene_folders
+from training.stats import folders_by_split
 from training.train import TrainConfig, load_model
 from training.workers import add_workers_option
 
@@ -97,24 +97,25 @@ def architecture(model) -> Architecture:
 
 
 def tensors(config: TrainConfig) -> tuple[TensorSpec, TensorSpec, list[str]]:
+    rows = "row k: probability of a good grasp per point at gripper angle k"
     if config.effector == "suction":
-        features = ["x", "y", "z", "r", "g", "b", "nx", "ny", "nz"]
+        features = SUCTION_FEATURES
         shape_in, text = [1, "points", 9], "one bin-frame cloud"
-        shape_out, out_text = [1, "points"], "probability of a good suction grasp per point"
+        shape_out, rows = [1, "points"], "probability of a good suction grasp per point"
     elif config.head == "multi-angle":
-        features = ["x", "y", "z", "r", "g", "b"]
-        shape_in, text = [1, "points", 6], "one bin-frame cloud, unrotated"
-        shape_out = [16, "points"]
-        out_text = "row k: probability of a good grasp per point at gripper angle k"
+        features = GRIPPER_FEATURES
+        shape_in, text, shape_out = (
+            [1, "points", 6],
+            "one bin-frame cloud, unrotated",
+            [16, "points"],
+        )
     else:
-        features = ["x", "y", "z", "r", "g", "b"]
-        shape_in = [16, "points", 6]
+        features = GRIPPER_FEATURES
+        shape_in, shape_out = [16, "points", 6], [16, "points"]
         text = "the cloud turned by -k * 22.5 degrees about z for k = 0..15 (service.grasps)"
-        shape_out = [16, "points"]
-        out_text = "row k: probability of a good grasp per point at gripper angle k"
     return (
         TensorSpec(name="features", shape=shape_in, description=text),
-        TensorSpec(name="affordance", shape=shape_out, description=out_text),
+        TensorSpec(name="affordance", shape=shape_out, description=rows),
         features,
     )
 
@@ -135,12 +136,12 @@ def run(args: argparse.Namespace) -> ModelCard:
     onnx_path = store_half(export(model, config.effector, args.out / f"{name}.onnx"))
 
     network = AffordanceModel(onnx_path, config.effector, config.head, args.threads)
-    by_split: dict[str, list[Path]] = {}
-    for folder, split in scene_folders(args.data):
-        by_split.setdefault(split, []).append(folder)
+    by_split = folders_by_split(args.data)
     start = time.perf_counter()
     figures = {}
     for split in ("test1", "test2"):
+        if not by_split.get(split):
+            raise GraspdError(f"{args.data}: no {split} scenes; the card needs Test 1 and Test 2")
         scenes = cached_scenes(by_split[split], args.data / "cache", PipelineConfig(), args.workers)
         figures[split] = evaluate(
             scenes, config.effector, onnx_scorer(network), args.runs, config.points
@@ -202,10 +203,7 @@ def run(args: argparse.Namespace) -> ModelCard:
         "points": config.points,
         "results": {config.effector: figures},
     }
-    report.mkdir(parents=True, exist_ok=True)
-    (report / "eval.json").write_text(json.dumps(results, indent=2) + "\n")
-    (report / "eval.md").write_text(markdown(results))
-    write_plots(results, report)
+    write_report(results, report)
     return card
 
 

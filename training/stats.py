@@ -28,6 +28,14 @@ def scene_folders(root: Path) -> list[tuple[Path, str]]:
     return [(p.parent, "-") for p in sorted(root.glob("**/" + LABELS_FILE))]
 
 
+def folders_by_split(root: Path) -> dict[str, list[Path]]:
+    """The labelled scene folders under `root` grouped by split (train, test1, test2, ...)."""
+    groups: dict[str, list[Path]] = {}
+    for folder, split in scene_folders(root):
+        groups.setdefault(split, []).append(folder)
+    return groups
+
+
 def dataset_stats(root: Path) -> dict:
     """Scenes per split, parts per scene, suction pixel classes, gripper lines per scene."""
     splits: dict[str, int] = {}

@@ -26,7 +26,7 @@ from training.cache import CachedScene, cached_scenes
 from training.generate import code_version
 from training.models import DeepGCN, GripperHead, Variant, gripper_model, suction_model
 from training.progress import Progress
-from training.stats import scene_folders
+from training.stats import folders_by_split
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.csv"
@@ -123,7 +123,7 @@ def training_batch(
 def train(data: Path, out: Path, config: TrainConfig, workers: int = 1) -> dict:
     """Train (or resume) a run in `out`; returns the last logged figures."""
     out.mkdir(parents=True, exist_ok=True)
-    folders = [f for f, split in scene_folders(data) if split == "train"]
+    folders = folders_by_split(data).get("train", [])
     if not folders:
         raise ValueError(f"{data}: no train scenes")
     scenes = cached_scenes(folders, data / "cache", PipelineConfig(), workers)
