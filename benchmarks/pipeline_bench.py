@@ -15,9 +15,8 @@ import statistics
 import time
 from pathlib import Path
 
-from service.cli import sample_scene_dir
 from service.pipeline import preprocess
-from service.scene import load_scene
+from service.scene import load_scene, sample_scene_dir
 
 REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata" / "arc-twocam"
 

@@ -1,12 +1,14 @@
-"""Pictures for people: the fitted bin drawn over a camera's colour image."""
+"""Pictures for people: the fitted bin and the detected grasps drawn over a camera's colour
+image."""
 
 from __future__ import annotations
 
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, ImageFont
 
 from service.geometry import project as project_points
 from service.geometry import transform_points
+from service.grasps import GraspPose
 from service.scene import View
 
 RIM_COLOR = (40, 230, 60)
@@ -45,4 +47,53 @@ def draw_bin(
         line(floor[i], rim[i], FLOOR_COLOR)
     for k in range(3):
         line(axes[0], axes[k + 1], AXES_COLORS[k])
+    return image
+
+
+SUCTION_COLOR = (255, 60, 200)
+GRIPPER_COLOR = (40, 200, 255)
+
+
+def draw_grasps(
+    view: View,
+    T_world_bin: np.ndarray,
+    size_m: tuple[float, float, float],
+    grasps: list[GraspPose],
+) -> Image.Image:
+    """The fitted bin and the grasps, best first, on a camera's colour image: suction as the
+    cup's circle with its approach, the gripper as its two fingers and closing line; each
+    labelled with its rank."""
+    image = draw_bin(view, T_world_bin, size_m)
+    pen = ImageDraw.Draw(image)
+    width = max(3, image.width // 200)
+    font = ImageFont.load_default(size=max(14, image.width // 40))
+    for rank, g in reversed(list(enumerate(grasps, start=1))):
+        T_world_tool = T_world_bin @ g.T_bin_tool
+        if g.end_effector == "suction":
+            color = SUCTION_COLOR
+            phi = np.linspace(0, 2 * np.pi, 25)
+            tool = np.c_[0.01 * np.cos(phi), 0.01 * np.sin(phi), np.zeros_like(phi)]
+            outline = [tool, np.array([[0, 0, 0], [0, 0, -0.05]], float)]
+        else:
+            color = GRIPPER_COLOR
+            half = (g.width_m or 0.0) / 2
+            outline = [
+                np.array([[0, -half, 0], [0, half, 0]]),
+                np.array([[-0.008, -half, 0], [0.008, -half, 0]]),
+                np.array([[-0.008, half, 0], [0.008, half, 0]]),
+            ]
+        for line in outline:
+            uv, front = project(view, transform_points(T_world_tool, line))
+            if front.all():
+                pen.line([tuple(p) for p in uv], fill=color, width=width)
+        uv, front = project(view, transform_points(T_world_tool, np.zeros((1, 3))))
+        if front.all():
+            pen.text(
+                (uv[0, 0] + 6, uv[0, 1] + 2),
+                str(rank),
+                fill=color,
+                font=font,
+                stroke_width=2,
+                stroke_fill=(0, 0, 0),
+            )
     return image

@@ -45,20 +45,39 @@ def network_input(
     return np.stack([gripper_features(points_bin, colors, k) for k in range(GRIPPER_ANGLES)])
 
 
+def providers(device: str) -> list[str]:
+    """onnxruntime execution providers for `device`: cpu, cuda, or auto (CUDA when this
+    onnxruntime build has it, as onnxruntime-gpu does)."""
+    has_cuda = "CUDAExecutionProvider" in ort.get_available_providers()
+    if device == "cuda" and not has_cuda:
+        raise RuntimeError(
+            "device cuda asked for, but this onnxruntime has no CUDAExecutionProvider "
+            "(install onnxruntime-gpu)"
+        )
+    if device in ("cuda", "auto") and has_cuda:
+        return ["CUDAExecutionProvider", "CPUExecutionProvider"]
+    return ["CPUExecutionProvider"]
+
+
 class AffordanceModel:
     """One ONNX network loaded once; `scores` is safe to call from several threads."""
 
-    def __init__(self, path: Path, effector: str, head: str, threads: int = 0) -> None:
+    def __init__(
+        self, path: Path, effector: str, head: str, threads: int = 0, device: str = "cpu"
+    ) -> None:
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
         self.effector, self.head = effector, head
-        self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        self.session = ort.InferenceSession(str(path), options, providers=providers(device))
+        self.providers = self.session.get_providers()
         self.input_name = self.session.get_inputs()[0].name
 
     @classmethod
-    def from_card(cls, card: ModelCard, folder: Path, threads: int = 0) -> AffordanceModel:
+    def from_card(
+        cls, card: ModelCard, folder: Path, threads: int = 0, device: str = "cpu"
+    ) -> AffordanceModel:
         """The network a (loaded, checked) card in `folder` describes."""
-        return cls(folder / card.onnx.file, card.effector, card.head, threads)
+        return cls(folder / card.onnx.file, card.effector, card.head, threads, device)
 
     def scores(
         self, points_bin: np.ndarray, colors: np.ndarray, normals_bin: np.ndarray

@@ -10,6 +10,7 @@ import io
 import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path, PurePosixPath
 from typing import Literal
 
@@ -24,6 +25,9 @@ SCENE_FILE = "scene.json"
 FORMAT = "scene/v1"
 PNG_DEPTH_UNIT_M = 0.0001
 """Unit of the 16-bit depth PNGs we write: 0.1 mm, so 6.5535 m at most."""
+MAX_PIXELS = 4096 * 3072
+"""Largest image accepted (12.6 MP): real RGB-D cameras give 0.3-2 MP aligned images, and a
+highly compressible PNG must not decode into gigabytes."""
 
 
 class Intrinsics(BaseModel):
@@ -144,6 +148,11 @@ class Scene:
     """Keys of scene.json this reader ignores (e.g. `reference`), kept for tests and tools."""
 
 
+def sample_scene_dir() -> Path:
+    """The bundled sample scene (a rendered bin, size given)."""
+    return Path(str(resources.files("service") / "samples" / "bin-scene"))
+
+
 def parse_scene_spec(raw: bytes | str | dict, where: str = SCENE_FILE) -> SceneSpec:
     """Validate scene.json content; `where` names it in errors."""
     if not isinstance(raw, dict):
@@ -195,6 +204,11 @@ def decode_depth(data: bytes, where: str, depth_unit_m: float | None) -> np.ndar
 def _open_image(data: bytes, where: str) -> Image.Image:
     try:
         image = Image.open(io.BytesIO(data))
+        if image.width * image.height > MAX_PIXELS:
+            raise SceneError(
+                f"{where}: {image.width}x{image.height} is over the {MAX_PIXELS} pixels an "
+                "image may have"
+            )
         image.load()
     except UnidentifiedImageError as exc:
         raise SceneError(f"{where}: not a decodable image (unknown or corrupt format)") from exc

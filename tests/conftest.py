@@ -54,3 +54,20 @@ def tiny_dataset(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("tiny") / "data"
     generate(out, 5, "known", 2, GeneratorConfig(), workers=1)
     return out
+
+
+def start_servers(**settings):
+    """Real HTTP and gRPC servers on free 127.0.0.1 ports, warmed up and ready."""
+    from service.server import Servers, ServerSettings
+
+    servers = Servers(ServerSettings(host="127.0.0.1", http_port=0, grpc_port=0, **settings))
+    servers.start()
+    return servers
+
+
+@pytest.fixture(scope="session")
+def server():
+    """One graspd server (bundled models, default settings) for the session."""
+    servers = start_servers()
+    yield servers
+    servers.stop()

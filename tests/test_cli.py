@@ -45,7 +45,7 @@ def test_overlay_draws_the_fitted_bin(tmp_path):
     assert run.returncode == 0, run.stderr
     from PIL import Image
 
-    from service.cli import sample_scene_dir
+    from service.scene import sample_scene_dir
 
     drawn = np.asarray(Image.open(out))
     original = np.asarray(Image.open(sample_scene_dir() / "view.color.png"))

@@ -1,0 +1,133 @@
+"""A small client for integrators: send a scene folder to a graspd server over HTTP or gRPC
+and get the validated `DetectResponse` back.
+
+    from service.client import GraspdClient
+    client = GraspdClient("http://127.0.0.1:8080")        # or "grpc://127.0.0.1:50051"
+    response = client.detect("path/to/scene", DetectOptions(end_effectors=["suction"]))
+    best = response.grasps[0].poses.world
+"""
+
+from __future__ import annotations
+
+import json
+import urllib.error
+import urllib.request
+from pathlib import Path
+from urllib.parse import urlparse
+
+from service.errors import GraspdError
+from service.scene import SCENE_FILE, parse_scene_spec
+from service.schemas import DetectOptions, DetectRequest, DetectResponse, ErrorResponse
+
+
+class ClientError(GraspdError):
+    """The server refused a request (or could not be reached): its error kind and message."""
+
+    def __init__(self, kind: str, message: str, status: int | str | None = None) -> None:
+        super().__init__(f"{kind}: {message}")
+        self.kind, self.message, self.status = kind, message, status
+
+
+def load_request(
+    folder: str | Path, options: DetectOptions | None = None, request_id: str = ""
+) -> DetectRequest:
+    """A DetectRequest carrying a scene folder's scene.json and the images it names."""
+    folder = Path(folder)
+    raw = json.loads((folder / SCENE_FILE).read_text())
+    spec = parse_scene_spec(raw, str(folder / SCENE_FILE))
+    names = {name for v in spec.views for name in (v.color, v.depth)}
+    return DetectRequest(
+        request_id=request_id,
+        scene=raw,
+        images={name: (folder / name).read_bytes() for name in sorted(names)},
+        options=options or DetectOptions(),
+    )
+
+
+class GraspdClient:
+    """One server, by URL: http(s)://host:port or grpc://host:port (grpcs:// for TLS)."""
+
+    def __init__(
+        self,
+        url: str,
+        api_key: str | None = None,
+        timeout_s: float = 30.0,
+        root_certificates: bytes | None = None,
+    ) -> None:
+        self.url, self.api_key, self.timeout_s = url.rstrip("/"), api_key, timeout_s
+        parsed = urlparse(self.url)
+        self.scheme = parsed.scheme
+        if self.scheme not in ("http", "https", "grpc", "grpcs"):
+            raise ValueError(f"{url}: expected http://, https://, grpc:// or grpcs://")
+        self._channel = self._stub = None
+        if self.scheme.startswith("grpc"):
+            import grpc
+
+            from service.pb.graspd.v1 import graspd_pb2_grpc
+
+            target = parsed.netloc
+            self._channel = (
+                grpc.secure_channel(target, grpc.ssl_channel_credentials(root_certificates))
+                if self.scheme == "grpcs"
+                else grpc.insecure_channel(target)
+            )
+            self._stub = graspd_pb2_grpc.GraspdStub(self._channel)
+
+    def detect(
+        self, scene: str | Path | DetectRequest, options: DetectOptions | None = None
+    ) -> DetectResponse:
+        """Grasps for a scene folder (or a prepared request)."""
+        request = scene if isinstance(scene, DetectRequest) else load_request(scene, options)
+        if self._stub is not None:
+            return self._detect_grpc(request)
+        return self._detect_http(request)
+
+    def _detect_http(self, request: DetectRequest) -> DetectResponse:
+        headers = {"Content-Type": "application/json"}
+        if self.api_key:
+            headers["X-API-Key"] = self.api_key
+        http_request = urllib.request.Request(
+            f"{self.url}/v1/detect",
+            data=request.model_dump_json(exclude_none=True).encode(),
+            headers=headers,
+            method="POST",
+        )
+        try:
+            with urllib.request.urlopen(http_request, timeout=self.timeout_s) as reply:
+                return DetectResponse.model_validate_json(reply.read())
+        except urllib.error.HTTPError as exc:
+            body = exc.read()
+            try:
+                error = ErrorResponse.model_validate_json(body).error
+            except ValueError:
+                raise ClientError("http", f"{exc.code} {body[:200]!r}", exc.code) from exc
+            raise ClientError(error.kind, error.message, exc.code) from exc
+        except urllib.error.URLError as exc:
+            raise ClientError("unreachable", f"{self.url}: {exc.reason}") from exc
+
+    def _detect_grpc(self, request: DetectRequest) -> DetectResponse:
+        import grpc
+
+        from service.pb.graspd.v1 import graspd_pb2
+        from service.protocol import from_proto, to_proto
+
+        metadata = [("x-api-key", self.api_key)] if self.api_key else None
+        try:
+            reply = self._stub.Detect(
+                to_proto(request, graspd_pb2.DetectRequest),
+                timeout=self.timeout_s,
+                metadata=metadata,
+            )
+        except grpc.RpcError as exc:
+            raise ClientError(exc.code().name, exc.details() or "", exc.code().name) from exc
+        return from_proto(reply, DetectResponse)
+
+    def close(self) -> None:
+        if self._channel is not None:
+            self._channel.close()
+
+    def __enter__(self) -> GraspdClient:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

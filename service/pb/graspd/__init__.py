@@ -1,0 +1,1 @@
+"""Generated from proto/ by grpc_tools.protoc (see tests/test_proto.py); do not edit."""

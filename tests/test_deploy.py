@@ -1,0 +1,49 @@
+"""Docker cannot run here: check that the compose file and the Dockerfile say what they must,
+and that the image installs with the README's own command."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _readme_main_command() -> str:
+    readme = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```bash\n(.*?)\n```", readme, re.S)
+    return next(b for b in blocks if "graspd serve" in b and "apt-get" in b)
+
+
+def test_compose_file_names_what_a_gpu_box_needs():
+    compose = yaml.safe_load((ROOT / "deploy" / "docker-compose.yml").read_text())
+    service = compose["services"]["graspd"]
+    assert service["build"]["args"]["VARIANT"] == "gpu"
+    assert service["build"]["context"] == ".."
+    assert {"8080:8080", "50051:50051"} <= set(service["ports"])
+    device = service["deploy"]["resources"]["reservations"]["devices"][0]
+    assert device["driver"] == "nvidia" and "gpu" in device["capabilities"]
+    assert "/readyz" in " ".join(service["healthcheck"]["test"])
+    assert service["restart"] in ("always", "unless-stopped")
+    mounts = {v.split(":")[1]: v.split(":")[0] for v in service["volumes"]}
+    assert service["environment"]["GRASPD_MODELS"] in mounts
+    assert (ROOT / "deploy" / mounts["/models"]).resolve() == ROOT / "models"
+    assert service["environment"]["GRASPD_DEVICE"] == "cuda"
+
+
+def test_dockerfile_installs_like_the_readme_and_serves():
+    docker = (ROOT / "Dockerfile").read_text()
+    command = _readme_main_command()
+    readme_apt = set(re.search(r"apt-get install -y ([^&]+)", command).group(1).split())
+    docker_apt = set(re.search(r"apt-get install -y ([^&\\]+)", docker).group(1).split())
+    assert readme_apt - {"python3-venv"} <= docker_apt - {"--no-install-recommends"}
+    assert "pip install ." in command
+    assert re.search(r"pip install (--no-cache-dir )?\.\s", docker)
+    assert "ARG VARIANT=cpu" in docker and "onnxruntime-gpu" in docker
+    assert 'CMD ["serve"]' in docker and "EXPOSE 8080 50051" in docker
+    assert "HEALTHCHECK" in docker and "/readyz" in docker
+    assert "COPY models ./models" in docker and "torch" not in docker.split("FROM", 1)[1]
+    for path in re.findall(r"^COPY (\S+)", docker, re.M):
+        assert (ROOT / path).exists(), path

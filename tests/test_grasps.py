@@ -1,0 +1,107 @@
+"""Grasp pose geometry: tool frames, quaternions, gripper opening, walls, spreading out."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.config import SuctionCup, TwoFingerGripper
+from service.grasps import (
+    closing_direction,
+    gripper_clear_of_walls,
+    gripper_opening,
+    gripper_rotation,
+    quaternion_xyzw,
+    rotation_from_quaternion,
+    spread_out,
+    suction_clear_of_walls,
+    suction_rotations,
+)
+from service.heightmap import HeightmapGrid
+
+BIN = (0.6, 0.4, 0.2)
+
+
+def test_quaternion_round_trip():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        R = rotation_from_quaternion(q)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        back = quaternion_xyzw(R)
+        assert back[3] >= 0
+        np.testing.assert_allclose(back, q if q[3] >= 0 else -q, atol=1e-9)
+
+
+def test_suction_tool_approaches_against_the_normal():
+    rng = np.random.default_rng(1)
+    normals = rng.normal(size=(100, 3))
+    normals[:, 2] = np.abs(normals[:, 2])
+    normals[0] = [1.0, 0.0, 0.0]  # approach along x: the tool's x falls back to the bin's y
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    R = suction_rotations(normals)
+    np.testing.assert_allclose(R[:, :, 2], -normals, atol=1e-12)
+    np.testing.assert_allclose(np.einsum("mji,mjk->mik", R, R), np.tile(np.eye(3), (100, 1, 1)),
+                               atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("k", range(16))
+def test_gripper_tool_closes_along_its_angle(k):
+    theta = 2 * np.pi * k / 16
+    R = gripper_rotation(theta)
+    np.testing.assert_allclose(R[:, 1], closing_direction(theta), atol=1e-12)
+    np.testing.assert_allclose(R[:, 2], [0, 0, -1], atol=1e-12)
+    assert np.isclose(np.linalg.det(R), 1.0)
+
+
+def _box_heightmap(width_m: float, height_m: float, centre_y: float = 0.0):
+    """Floor at 0 with a box 10 cm long along x and `width_m` along y standing on it."""
+    grid = HeightmapGrid(BIN[0], BIN[1])
+    xy = grid.centres()
+    box = (np.abs(xy[..., 0]) < 0.05) & (np.abs(xy[..., 1] - centre_y) < width_m / 2)
+    return grid, np.where(box, height_m, 0.0).astype(np.float32)
+
+
+def test_gripper_opening_measures_the_part_across_the_closing_line():
+    gripper = TwoFingerGripper()
+    grid, height = _box_heightmap(0.03, 0.05, centre_y=0.01)
+    contact = np.array([[0.0, 0.0, 0.05], [0.0, 0.0, 0.05]])  # off-centre on the box's top
+    theta = np.array([0.0, np.pi / 2])  # closing along y (across 3 cm), along x (10 cm)
+    centre, width, depth = gripper_opening(height, grid, contact, theta, gripper)
+    assert width[0] == pytest.approx(0.03 + 2 * gripper.clearance_m, abs=0.004)
+    assert centre[0, 1] == pytest.approx(0.01, abs=0.002), "centred between the box's faces"
+    assert depth[0] == pytest.approx(gripper.finger_depth_m)
+    assert centre[0, 2] == pytest.approx(0.05 - gripper.finger_depth_m)
+    assert width[1] == gripper.max_opening_m, "10 cm does not fit: clipped to the maximum"
+
+
+def test_gripper_depth_is_limited_by_what_is_under_the_fingers():
+    gripper = TwoFingerGripper()
+    grid, height = _box_heightmap(0.03, 0.004)  # a 4 mm plate: fingers reach 4 mm at most
+    _, _, depth = gripper_opening(height, grid, np.array([[0, 0, 0.004]]), np.zeros(1), gripper)
+    assert depth[0] == pytest.approx(0.004, abs=1e-6) and depth[0] < gripper.min_depth_m
+
+
+def test_tools_that_would_hit_the_walls_are_dropped():
+    cup = SuctionCup()
+    contact = np.array([[0.0, 0.0, 0.05], [0.295, 0.0, 0.05], [0.25, 0.0, 0.05]])
+    up = suction_rotations(np.array([[0, 0, 1.0]] * 3))
+    assert suction_clear_of_walls(contact, up, BIN, cup).tolist() == [True, False, True]
+    tilted = suction_rotations(np.array([[0.6, 0, 0.8]] * 3))  # the shaft leans towards +x
+    assert suction_clear_of_walls(contact, tilted, BIN, cup).tolist() == [True, False, False]
+
+    gripper = TwoFingerGripper()
+    centre = np.array([[0.0, 0.18, 0.05], [0.0, 0.18, 0.05]])
+    theta = np.array([0.0, np.pi / 2])  # along y: a finger beyond the +y wall; along x: fine
+    width = np.array([0.04, 0.04])
+    assert gripper_clear_of_walls(centre, theta, width, BIN, gripper).tolist() == [False, True]
+
+
+def test_spread_out_keeps_the_best_of_each_neighbourhood():
+    positions = np.array([[0, 0, 0], [0.01, 0, 0], [0.05, 0, 0], [0.055, 0, 0], [0.2, 0, 0.0]])
+    order = np.array([1, 0, 3, 2, 4])  # best first
+    assert spread_out(positions, order, 0.02, 10) == [1, 3, 4]
+    assert spread_out(positions, order, 0.02, 2) == [1, 3]
+    assert spread_out(positions, order, 0.0, 10) == [1, 0, 3, 2, 4]
