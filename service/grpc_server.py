@@ -108,11 +108,11 @@ def create_grpc_server(service: GraspService) -> tuple[grpc.Server, int]:
     """The gRPC server (not started) and the port it bound."""
     settings = service.settings
     limit = settings.max_request_bytes
+    threads = settings.workers + settings.queue + 4
     server = grpc.server(
-        futures.ThreadPoolExecutor(
-            max_workers=settings.workers + settings.queue + 4, thread_name_prefix="grpc"
-        ),
+        futures.ThreadPoolExecutor(max_workers=threads, thread_name_prefix="grpc"),
         interceptors=[_ApiKey(service)],
+        maximum_concurrent_rpcs=threads,  # beyond it: RESOURCE_EXHAUSTED, not an endless wait
         options=[
             ("grpc.max_receive_message_length", limit),
             ("grpc.max_send_message_length", limit),

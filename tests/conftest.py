@@ -56,8 +56,7 @@ def tiny_dataset(tmp_path_factory) -> Path:
     return out
 
 
-def start_servers(**settings):
-    """Real HTTP and gRPC servers on free 127.0.0.1 ports, warmed up and ready."""
+def _start_servers(**settings):
     from service.server import Servers, ServerSettings
 
     servers = Servers(ServerSettings(host="127.0.0.1", http_port=0, grpc_port=0, **settings))
@@ -68,6 +67,21 @@ def start_servers(**settings):
 @pytest.fixture(scope="session")
 def server():
     """One graspd server (bundled models, default settings) for the session."""
-    servers = start_servers()
+    servers = _start_servers()
     yield servers
     servers.stop()
+
+
+@pytest.fixture()
+def start_servers():
+    """`start_servers(**settings)`: real HTTP and gRPC servers on free 127.0.0.1 ports, warmed
+    up and ready; stopped after the test."""
+    started = []
+
+    def start(**settings):
+        started.append(_start_servers(**settings))
+        return started[-1]
+
+    yield start
+    for servers in started:
+        servers.stop()

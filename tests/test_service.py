@@ -22,7 +22,6 @@ from service.pb.graspd.v1 import graspd_pb2, graspd_pb2_grpc
 from service.protocol import from_proto, to_proto
 from service.scene import encode_depth_png, write_scene
 from service.schemas import DetectOptions, DetectRequest, DetectResponse, StreamResult
-from tests.conftest import start_servers
 
 pytestmark = pytest.mark.slow
 
@@ -120,25 +119,20 @@ def test_grpc_and_http_agree_on_real_scenes(server, realdata, scene):
     assert over_grpc.model_dump(exclude=strip) == over_http.model_dump(exclude=strip)
 
 
-def test_gripper_network_on_a_rendered_two_view_scene(rendered, tmp_path):
+def test_gripper_network_on_a_rendered_two_view_scene(rendered, tmp_path, start_servers):
     servers = start_servers(gripper_scorer="auto", warmup=False)
-    try:
-        truth = rendered(5, num_objects=10, num_views=2)
-        folder = write_scene(tmp_path / "scene", truth.scene)
-        response = GraspdClient(grpc_url(servers)).detect(folder, DetectOptions(camera_view=1))
-        check_grasps(response, {"suction", "gripper"})
-        assert response.scorers["gripper"].scorer == "model"
-        error = np.linalg.norm(
-            pose_matrix(response.bin.pose_world)[:3, 3] - truth.T_world_bin[:3, 3]
+    truth = rendered(5, num_objects=10, num_views=2)
+    folder = write_scene(tmp_path / "scene", truth.scene)
+    response = GraspdClient(grpc_url(servers)).detect(folder, DetectOptions(camera_view=1))
+    check_grasps(response, {"suction", "gripper"})
+    assert response.scorers["gripper"].scorer == "model"
+    error = np.linalg.norm(pose_matrix(response.bin.pose_world)[:3, 3] - truth.T_world_bin[:3, 3])
+    assert error < 0.005
+    T_camera_world = np.linalg.inv(truth.scene.views[1].T_world_camera)
+    for g in response.grasps:
+        np.testing.assert_allclose(
+            T_camera_world @ pose_matrix(g.poses.world), pose_matrix(g.poses.camera), atol=2e-4
         )
-        assert error < 0.005
-        T_camera_world = np.linalg.inv(truth.scene.views[1].T_world_camera)
-        for g in response.grasps:
-            np.testing.assert_allclose(
-                T_camera_world @ pose_matrix(g.poses.world), pose_matrix(g.poses.camera), atol=2e-4
-            )
-    finally:
-        servers.stop()
 
 
 def test_multipart_upload_matches_json(server, sample_scene):
@@ -233,23 +227,20 @@ def test_eight_concurrent_http_clients(server, sample_scene):
     assert outcomes == [(200, f"c{i}") for i in range(8)]
 
 
-def test_full_queue_answers_busy(sample_scene):
+def test_full_queue_answers_busy(sample_scene, start_servers):
     servers = start_servers(workers=1, queue=0, warmup=False)
-    try:
-        request = load_request(sample_scene)
-        barrier = threading.Barrier(4)
+    request = load_request(sample_scene)
+    barrier = threading.Barrier(4)
 
-        def one(_):
-            barrier.wait()
-            return post(servers, request).status_code
+    def one(_):
+        barrier.wait()
+        return post(servers, request).status_code
 
-        with ThreadPoolExecutor(4) as pool:
-            statuses = sorted(pool.map(one, range(4)))
-        assert 200 in statuses and 503 in statuses, statuses
-        reply = httpx.get(f"{http_url(servers)}/metrics")
-        assert 'graspd_errors_total{kind="busy"}' in reply.text
-    finally:
-        servers.stop()
+    with ThreadPoolExecutor(4) as pool:
+        statuses = sorted(pool.map(one, range(4)))
+    assert 200 in statuses and 503 in statuses, statuses
+    reply = httpx.get(f"{http_url(servers)}/metrics")
+    assert 'graspd_errors_total{kind="busy"}' in reply.text
 
 
 # --- health, models, metrics, OpenAPI, reflection ------------------------------------------------
@@ -298,24 +289,21 @@ def test_grpc_health_and_reflection(server):
 # --- security: API key, TLS, deadlines -----------------------------------------------------------
 
 
-def test_api_key_is_required_when_set(sample_scene):
+def test_api_key_is_required_when_set(sample_scene, start_servers):
     servers = start_servers(api_key="s3cret", warmup=False)
-    try:
-        request = load_request(sample_scene, DetectOptions(end_effectors=["suction"], top_k=1))
-        assert_error(post(servers, request), 401, "unauthenticated", "X-API-Key")
-        assert_error(post(servers, request, **{"X-API-Key": "wrong"}), 401, "unauthenticated")
-        assert post(servers, request, **{"X-API-Key": "s3cret"}).status_code == 200
-        assert httpx.get(f"{http_url(servers)}/healthz").status_code == 200
-        assert httpx.get(f"{http_url(servers)}/v1/models").status_code == 401
-        with pytest.raises(ClientError) as refused:
-            GraspdClient(grpc_url(servers)).detect(request)
-        assert refused.value.kind == "UNAUTHENTICATED"
-        assert GraspdClient(grpc_url(servers), api_key="s3cret").detect(request).grasps
-    finally:
-        servers.stop()
+    request = load_request(sample_scene, DetectOptions(end_effectors=["suction"], top_k=1))
+    assert_error(post(servers, request), 401, "unauthenticated", "X-API-Key")
+    assert_error(post(servers, request, **{"X-API-Key": "wrong"}), 401, "unauthenticated")
+    assert post(servers, request, **{"X-API-Key": "s3cret"}).status_code == 200
+    assert httpx.get(f"{http_url(servers)}/healthz").status_code == 200
+    assert httpx.get(f"{http_url(servers)}/v1/models").status_code == 401
+    with pytest.raises(ClientError) as refused:
+        GraspdClient(grpc_url(servers)).detect(request)
+    assert refused.value.kind == "UNAUTHENTICATED"
+    assert GraspdClient(grpc_url(servers), api_key="s3cret").detect(request).grasps
 
 
-def test_grpc_over_tls(tmp_path, sample_scene):
+def test_grpc_over_tls(tmp_path, sample_scene, start_servers):
     key, cert = tmp_path / "key.pem", tmp_path / "cert.pem"
     subprocess.run(
         [
@@ -340,15 +328,12 @@ def test_grpc_over_tls(tmp_path, sample_scene):
         capture_output=True,
     )
     servers = start_servers(grpc_tls_cert=cert, grpc_tls_key=key, warmup=False)
-    try:
-        request = load_request(sample_scene, DetectOptions(end_effectors=["suction"], top_k=1))
-        url = f"grpcs://localhost:{servers.grpc_port}"
-        with GraspdClient(url, root_certificates=cert.read_bytes()) as client:
-            assert client.detect(request).grasps
-        with pytest.raises(ClientError), GraspdClient(grpc_url(servers), timeout_s=5) as plain:
-            plain.detect(request)
-    finally:
-        servers.stop()
+    request = load_request(sample_scene, DetectOptions(end_effectors=["suction"], top_k=1))
+    url = f"grpcs://localhost:{servers.grpc_port}"
+    with GraspdClient(url, root_certificates=cert.read_bytes()) as client:
+        assert client.detect(request).grasps
+    with pytest.raises(ClientError), GraspdClient(grpc_url(servers), timeout_s=5) as plain:
+        plain.detect(request)
 
 
 def test_deadlines_are_honoured(server, sample_scene):
@@ -549,14 +534,11 @@ def test_wrong_content_type_and_broken_multipart(server):
     )
 
 
-def test_oversize_payload(sample_scene):
+def test_oversize_payload(sample_scene, start_servers):
     servers = start_servers(max_request_mb=0.5, warmup=False)
-    try:
-        request = load_request(sample_scene)
-        assert_error(post(servers, request), 413, "payload_too_large", "limit")
-        with pytest.raises(ClientError) as refused:
-            GraspdClient(grpc_url(servers)).detect(request)
-        assert refused.value.kind == "RESOURCE_EXHAUSTED"
-        assert httpx.get(f"{http_url(servers)}/healthz").status_code == 200
-    finally:
-        servers.stop()
+    request = load_request(sample_scene)
+    assert_error(post(servers, request), 413, "payload_too_large", "limit")
+    with pytest.raises(ClientError) as refused:
+        GraspdClient(grpc_url(servers)).detect(request)
+    assert refused.value.kind == "RESOURCE_EXHAUSTED"
+    assert httpx.get(f"{http_url(servers)}/healthz").status_code == 200
