@@ -97,7 +97,7 @@ class Detector:
             choice = policy.get(effector, "auto")
             card = cards.get(effector)
             if choice == "model" and card is None:
-                raise RequestError(
+                raise ValueError(
                     f"{effector} scorer 'model' asked for, but {models_dir} has no {effector} "
                     "model card"
                 )
