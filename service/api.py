@@ -11,6 +11,7 @@ import asyncio
 import json
 import logging
 import time
+from typing import TYPE_CHECKING
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -41,7 +42,9 @@ from service.schemas import (
     ErrorResponse,
     ScorerInfo,
 )
-from service.server import GraspService
+
+if TYPE_CHECKING:
+    from service.server import GraspService
 
 log = logging.getLogger("graspd.api")
 

@@ -9,6 +9,7 @@ import logging
 import time
 from collections.abc import Iterator
 from concurrent import futures
+from typing import TYPE_CHECKING
 
 import grpc
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
@@ -18,7 +19,9 @@ from service.errors import GRPC_STATUS, BusyError, DeadlineExceededError, Graspd
 from service.pb.graspd.v1 import graspd_pb2, graspd_pb2_grpc
 from service.protocol import from_proto, to_proto
 from service.schemas import DetectRequest, DetectResponse
-from service.server import GraspService
+
+if TYPE_CHECKING:
+    from service.server import GraspService
 
 log = logging.getLogger("graspd.grpc")
 

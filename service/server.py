@@ -11,10 +11,13 @@ from concurrent.futures import Future
 from pathlib import Path
 from typing import Literal
 
+import uvicorn
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from service.api import create_app
 from service.detect import Detector, Policy
 from service.errors import GraspdError
+from service.grpc_server import create_grpc_server, mark_serving
 from service.jobs import JobQueue
 from service.metrics import Metrics
 from service.schemas import DetectOptions, DetectRequest, DetectResponse
@@ -174,11 +177,6 @@ class Servers:
     """HTTP and gRPC over one GraspService, started and stopped together."""
 
     def __init__(self, settings: ServerSettings) -> None:
-        import uvicorn
-
-        from service.api import create_app
-        from service.grpc_server import create_grpc_server
-
         self.settings = settings
         self.service = GraspService(settings)
         self.grpc, self.grpc_port = create_grpc_server(self.service)
@@ -211,8 +209,6 @@ class Servers:
                 )
             time.sleep(0.02)
         self.service.warm_up()
-        from service.grpc_server import mark_serving
-
         mark_serving(self.grpc)
         log.info(
             "serving",
@@ -225,8 +221,6 @@ class Servers:
 
     def stop(self) -> None:
         """Stop accepting, let in-flight requests finish (up to grace_s), then exit."""
-        from service.grpc_server import mark_serving
-
         log.info("shutting down", extra={"grace_s": self.settings.grace_s})
         self.service.ready.clear()
         mark_serving(self.grpc, False)
