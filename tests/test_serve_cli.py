@@ -117,13 +117,13 @@ def test_sigterm_finishes_the_request_in_flight(serve_process, realdata):
     assert "shutting down" in messages and messages[-1] == "stopped"
 
 
-def test_schemathesis_finds_no_server_error_and_no_schema_violation(server):
+def test_schemathesis_finds_no_server_error_and_no_schema_violation(server, tmp_path):
     result = subprocess.run(
         [BIN / "schemathesis", "run", f"http://127.0.0.1:{server.http_port}/openapi.json",
          "--max-examples", "60", "--seed", "1", "--checks", "all",
          # A scene can be schema-valid yet name images it does not carry: rejecting it is right.
          "--exclude-checks", "positive_data_acceptance"],
-        capture_output=True, text=True, timeout=600,
+        capture_output=True, text=True, timeout=600, cwd=tmp_path,  # its cache stays out of git
     )  # fmt: skip
     assert result.returncode == 0, result.stdout[-4000:]
     assert "passed" in result.stdout
