@@ -242,6 +242,20 @@ def test_full_queue_answers_busy(sample_scene, start_servers):
     reply = httpx.get(f"{http_url(servers)}/metrics")
     assert 'graspd_errors_total{kind="busy"}' in reply.text
 
+    barrier = threading.Barrier(4)
+
+    def one_grpc(_):
+        barrier.wait()
+        try:
+            GraspdClient(grpc_url(servers)).detect(request)
+        except ClientError as exc:
+            return exc.kind
+        return "OK"
+
+    with ThreadPoolExecutor(4) as pool:
+        codes = set(pool.map(one_grpc, range(4)))
+    assert codes == {"OK", "RESOURCE_EXHAUSTED"}, codes
+
 
 # --- health, models, metrics, OpenAPI, reflection ------------------------------------------------
 
