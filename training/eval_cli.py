@@ -154,6 +154,18 @@ def _pm(stat: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["benchmark"]:
+        from training import benchmark
+
+        parser = argparse.ArgumentParser(prog="graspd-eval")
+        benchmark.add_parser(parser.add_subparsers(dest="command", required=True))
+        args = parser.parse_args(argv)
+        try:
+            return args.run(args)
+        except GraspdError as exc:
+            print(f"graspd-eval benchmark: {exc}", file=sys.stderr)
+            return 2
     args = build_parser().parse_args(argv)
     try:
         results = run(args)

@@ -1,0 +1,117 @@
+"""The FCN baseline: it learns, its labels and rotations follow the GCN's conventions, and its
+evaluation is the GCN's metric code."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from service.grasps import GRIPPER_ANGLES, closing_direction
+from service.heightmap import HeightmapGrid, heightmap
+from training.annotations import GOOD, PixelLine
+from training.fcn import TwoStreamFCN
+from training.fcn_data import gripper_heightmap, line_labels, turn
+from training.fcn_train import FcnConfig, evaluate_fcn, load_fcn, suction_scores, train_fcn
+from training.metrics import Precision, mean_std
+from training.stats import folders_by_split
+
+pytestmark = pytest.mark.slow
+
+
+def test_fcn_shapes_for_both_trunks():
+    for depth in (18, 101):
+        model = TwoStreamFCN(depth).eval()
+        with torch.no_grad():
+            out = model(torch.zeros(1, 3, 64, 96), torch.zeros(1, 3, 64, 96))
+        assert out.shape == (1, 3, 64, 96)
+
+
+def test_fcn_loss_falls_and_evaluation_is_the_shared_metric(tiny_dataset, tmp_path):
+    splits = folders_by_split(tiny_dataset)
+    config = FcnConfig(effector="suction", steps=40, scale=0.25, seed=0)
+    summary = train_fcn(config, splits["train"], tmp_path / "fcn")
+    losses = summary["losses"]
+    assert np.mean(losses[-10:]) < 0.7 * np.mean(losses[:10]), losses
+    figures = evaluate_fcn(tmp_path / "fcn", splits["test1"])
+    _, model = load_fcn(tmp_path / "fcn")
+    precision = Precision()
+    for folder in splits["test1"]:
+        scores, labels = suction_scores(model, folder, config.scale)
+        precision.add(scores.ravel(), labels.ravel())
+    expected = mean_std([precision.summary()])
+    figures.pop("seconds")
+    assert json.dumps(figures, sort_keys=True) == json.dumps(expected, sort_keys=True)
+
+
+def test_line_labels_take_the_angle_and_its_opposite():
+    k = 3
+    theta = 2 * np.pi * k / GRIPPER_ANGLES
+    du, dv = -np.sin(theta), -np.cos(theta)
+    line = PixelLine(50 - 5 * du, 40 - 5 * dv, 50 + 5 * du, 40 + 5 * dv, GOOD)
+    labels = line_labels([line], (80, 100), (0, 0), 0.002)
+    rows = {int(r) for r in np.nonzero(labels.reshape(GRIPPER_ANGLES, -1).max(axis=1))[0]}
+    assert rows == {k, k + 8}
+    assert labels[k, 40, 50] == GOOD and labels[k, 40, 61] == 0  # within the line's length
+
+
+@pytest.mark.parametrize("k", [0, 2, 5, 11])
+def test_turn_lays_the_closing_direction_along_u(k):
+    side = 97
+    image = np.zeros((1, 1, side, side), np.float32)
+    d = closing_direction(2 * np.pi * k / GRIPPER_ANGLES)
+    du, dv = d[0], -d[1]  # pixel v grows along the bin's -y
+    for t in np.linspace(-30, 30, 121):
+        image[0, 0, round(48 + t * dv), round(48 + t * du)] = 1.0
+    turned = turn(torch.from_numpy(image), torch.tensor([k]))[0, 0].numpy()
+    v, u = np.nonzero(turned > 0.3)
+    assert np.ptp(u) > 50 and np.ptp(v) <= 4
+
+
+def test_heightmap_round_trips_against_the_cloud():
+    rng = np.random.default_rng(0)
+    points = np.c_[rng.uniform(-0.29, 0.29, (5000, 2)), rng.uniform(0, 0.2, 5000)]
+    grid = HeightmapGrid(0.6, 0.4)
+    height, _ = heightmap(points, np.zeros_like(points), grid)
+    uv = np.floor(grid.to_pixel(points[:, :2]) + 0.5).astype(int)
+    inside = (uv[:, 1] >= 0) & (uv[:, 1] < grid.shape[0]) & (uv[:, 0] < grid.shape[1])
+    for (u, v), z in zip(uv[inside][:500], points[inside][:500, 2], strict=True):
+        assert height[v, u] >= z - 1e-6
+    filled = np.argwhere(np.isfinite(height))
+    centres = grid.to_bin(filled[:, ::-1].astype(float))
+    np.testing.assert_allclose(grid.to_pixel(centres), filled[:, ::-1], atol=1e-9)
+    tops = {}
+    for (u, v), z in zip(uv[inside], points[inside, 2], strict=True):
+        tops[(v, u)] = max(tops.get((v, u), -1), z)
+    assert all(abs(height[v, u] - z) < 1e-6 for (v, u), z in tops.items())
+
+
+def test_gripper_heightmap_of_a_generated_scene(tiny_dataset):
+    folder = folders_by_split(tiny_dataset)["train"][0]
+    hm = gripper_heightmap(folder)
+    side = hm.inside.shape[0]
+    assert side % 16 == 0 and hm.labels.shape == (GRIPPER_ANGLES, side, side)
+    assert (hm.labels[:, ~hm.inside] == 0).all(), "no labels in the padding"
+    assert (hm.labels == GOOD).any()
+
+
+def _figures(top1: float) -> dict:
+    stat = {"mean": top1, "std": 0.0, "runs": [top1]}
+    return {"top1": stat, "top1_percent": stat, "curve": {"1": stat}, "scenes": 1}
+
+
+def test_verdicts_name_the_winner_and_the_margin():
+    from training.benchmark import verdicts
+
+    methods = {
+        "FCN ResNet-18": {"test1": _figures(0.60), "test2": _figures(0.50)},
+        "GCN fast": {"test1": _figures(0.75), "test2": _figures(0.40)},
+        "non-learned baseline": {"test1": _figures(0.20), "test2": _figures(float("nan"))},
+    }
+    lines = verdicts({"methods": {"gripper": methods}})
+    assert "GCN fast leads on top-1 with 0.750, 15.0 points ahead of FCN ResNet-18" in lines[0]
+    assert "Best GCN vs FCN: +15.0 points" in lines[0] and "1.7 points" in lines[0]
+    assert "FCN ResNet-18 leads on top-1 with 0.500, 10.0 points ahead of GCN fast" in lines[1]
+    assert "FCN generalizes better" in lines[1]
