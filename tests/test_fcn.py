@@ -65,9 +65,12 @@ def test_turn_lays_the_closing_direction_along_u(k):
     du, dv = d[0], -d[1]  # pixel v grows along the bin's -y
     for t in np.linspace(-30, 30, 121):
         image[0, 0, round(48 + t * dv), round(48 + t * du)] = 1.0
-    turned = turn(torch.from_numpy(image), torch.tensor([k]))[0, 0].numpy()
-    v, u = np.nonzero(turned > 0.3)
+    turned = turn(torch.from_numpy(image), torch.tensor([k]))
+    v, u = np.nonzero(turned[0, 0].numpy() > 0.3)
     assert np.ptp(u) > 50 and np.ptp(v) <= 4
+    back = turn(turned, torch.tensor([k]), back=True)[0, 0].numpy()
+    line = image[0, 0] > 0
+    assert np.mean(back[line] > 0.2) > 0.8, "turning back restores the line"
 
 
 def test_heightmap_round_trips_against_the_cloud():

@@ -24,11 +24,10 @@ from service.pipeline import preprocess
 from training.cache import cached_scenes
 from training.dataset import MANIFEST_FILE, load_labelled_scene
 from training.evaluate import baseline_scorer, evaluate
-from training.fcn_data import gripper_heightmap
 from training.fcn_train import (
     FcnConfig,
     evaluate_fcn,
-    gripper_scores,
+    gripper_score_map,
     load_fcn,
     step_seconds,
     suction_scores,
@@ -52,6 +51,7 @@ def add_parser(sub) -> None:
         "benchmark",
         help="GCN vs FCN vs baseline on Test 1 and Test 2, written to docs/benchmark.md",
         description=__doc__,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--data", type=Path, required=True, help="dataset folder (manifest.json)")
     p.add_argument(
@@ -61,10 +61,26 @@ def add_parser(sub) -> None:
         default=[Path("models/suction.json"), Path("models/gripper.json")],
         help="model cards of the GCNs to compare (default: the shipped ones)",
     )
-    p.add_argument("--fcn", type=Path, default=Path("runs/fcn"), help="FCN run folders' parent")
-    p.add_argument("--fcn-depth", type=int, choices=[18, 50, 101], default=18)
     p.add_argument(
-        "--fcn-steps", type=int, nargs=2, default=[5000, 20000], metavar=("SUCTION", "GRIPPER")
+        "--fcn",
+        type=Path,
+        default=Path("runs/fcn"),
+        help="parent of the FCN run folders (EFFECTOR-rDEPTH)",
+    )
+    p.add_argument(
+        "--fcn-depth",
+        type=int,
+        choices=[18, 50, 101],
+        default=18,
+        help="ResNet depth of the FCN trunks (paper: 101; 18 fits CPU time)",
+    )
+    p.add_argument(
+        "--fcn-steps",
+        type=int,
+        nargs=2,
+        default=[5000, 20000],
+        metavar=("SUCTION", "GRIPPER"),
+        help="FCN training steps when its run folder holds none (paper: 5000 and 20000)",
     )
     p.add_argument("--runs", type=int, default=5, help="samplings for the baseline (default 5)")
     p.add_argument("--points", type=int, default=2048, help="points sampled for the baseline")
@@ -237,7 +253,8 @@ def report(results: dict, example: str, args: argparse.Namespace) -> str:
             lines.append(f"| {name} | {m['unit']} | " + " | ".join(cells + train) + " |")
         lines += [
             "",
-            f"![precision curves, {effector}](img/benchmark-{effector}.png)",
+            f"![precision curves, {effector}, Test 1](img/benchmark-{effector}-test1.png)",
+            f"![precision curves, {effector}, Test 2](img/benchmark-{effector}-test2.png)",
             "",
             f"![example, {effector}](img/benchmark-{effector}-example.jpg)",
             "",
@@ -249,21 +266,22 @@ def report(results: dict, example: str, args: argparse.Namespace) -> str:
 
 
 def write_plots(results: dict, folder: Path) -> None:
-    """benchmark-EFFECTOR.png: precision of the best p %, every method, both tests (the
-    paper's Figs. 11, 13, 16 and 18)."""
+    """benchmark-EFFECTOR-SPLIT.png: precision of the best p %, every method (the paper's
+    Figs. 11, 13, 16 and 18)."""
     for effector, methods in results["methods"].items():
-        series = {
-            f"{name}, {split}": (
-                list(TOP_PERCENT),
-                [m[split]["curve"][str(p)]["mean"] for p in TOP_PERCENT],
+        for split, title in SPLITS.items():
+            series = {
+                name: (list(TOP_PERCENT), [m[split]["curve"][str(p)]["mean"] for p in TOP_PERCENT])
+                for name, m in methods.items()
+            }
+            chart = line_chart(
+                series,
+                f"{effector}, {title}: precision of the best p %",
+                "best p % of each scene's pixels (FCN) or points (GCN, baseline)",
+                "precision",
+                (760, 480),
             )
-            for name, m in methods.items()
-            for split in SPLITS
-        }
-        chart = line_chart(
-            series, f"{effector}: precision of the best p %", "best p %", "precision", (760, 480)
-        )
-        Image.fromarray(chart).save(folder / f"benchmark-{effector}.png")
+            Image.fromarray(chart).save(folder / f"benchmark-{effector}-{split}.png")
 
 
 def write_overlays(folder: Path, fcn: Path, depth: int, cards: list[Path], out: Path) -> None:
@@ -278,17 +296,10 @@ def write_overlays(folder: Path, fcn: Path, depth: int, cards: list[Path], out: 
             scores, _ = suction_scores(model, folder, config.scale)
             base = view.color.astype(np.float32)
         else:
-            per_rotation = gripper_scores(model, folder)
             grid = labelled.spec.gripper.grid
-            base = np.asarray(
-                Image.open(folder / labelled.spec.gripper.image).convert("RGB"), np.float32
-            )
-            hm = gripper_heightmap(folder)
-            scores = np.zeros(hm.inside.shape, np.float32)
-            scores[hm.inside] = np.max([s for s, _ in per_rotation], axis=0)
-            rows, cols = base.shape[:2]
-            ys, xs = np.nonzero(hm.inside)
-            scores = scores[ys.min() : ys.min() + rows, xs.min() : xs.min() + cols]
+            image = Image.open(folder / labelled.spec.gripper.image).convert("RGB")
+            base = np.asarray(image, np.float32)
+            scores = gripper_score_map(model, folder)
         heat = _heat(base, scores)
         right = base.copy() * 0.5
         if card_path is not None:

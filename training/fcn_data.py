@@ -118,12 +118,15 @@ def line_labels(
     return labels
 
 
-def turn(images: torch.Tensor, k: torch.Tensor, mode: str = "bilinear") -> torch.Tensor:
+def turn(
+    images: torch.Tensor, k: torch.Tensor, mode: str = "bilinear", back: bool = False
+) -> torch.Tensor:
     """(B, C, S, S) square images turned so that closing direction k (per image) lies along
     +u: output pixel at offset (x, y) from the centre samples the input at the closing
-    direction's angle alpha: (x cos a - y sin a, x sin a + y cos a)."""
+    direction's angle alpha: (x cos a - y sin a, x sin a + y cos a). `back`: the inverse turn."""
     theta = 2 * np.pi * k.double() / GRIPPER_ANGLES
     alpha = torch.atan2(-torch.cos(theta), -torch.sin(theta))  # pixel (du, dv) = (-sin, -cos)
+    alpha = -alpha if back else alpha
     c, s = torch.cos(alpha).float(), torch.sin(alpha).float()
     zero = torch.zeros_like(c)
     affine = torch.stack([torch.stack([c, -s, zero], 1), torch.stack([s, c, zero], 1)], 1)

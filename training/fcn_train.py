@@ -133,21 +133,36 @@ def suction_scores(
     return full[0, 0].numpy(), image.labels
 
 
-@torch.no_grad()
-def gripper_scores(model: TwoStreamFCN, folder: Path) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Per rotation: (M,) probabilities of good and (M,) labels of the heightmap's pixels."""
-    heightmap = gripper_heightmap(folder)
+def _all_rotations(heightmap) -> tuple[torch.Tensor, torch.Tensor]:
+    """The 16 turned colour and (replicated) height images of a heightmap, as a batch."""
     ks = torch.arange(GRIPPER_ANGLES)
     color = turn(torch.from_numpy(heightmap.color)[None].expand(GRIPPER_ANGLES, -1, -1, -1), ks)
     height = turn(
         torch.from_numpy(heightmap.height)[None, None].expand(GRIPPER_ANGLES, -1, -1, -1), ks
     ).expand(-1, 3, -1, -1)
-    probs = F.softmax(model(color, height), dim=1)[:, GOOD]
+    return color, height
+
+
+@torch.no_grad()
+def gripper_scores(model: TwoStreamFCN, folder: Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per rotation: (M,) probabilities of good and (M,) labels of the heightmap's pixels."""
+    heightmap = gripper_heightmap(folder)
+    probs = F.softmax(model(*_all_rotations(heightmap)), dim=1)[:, GOOD]
     out = []
     for k in range(GRIPPER_ANGLES):
         _, _, labels, inside = gripper_rotation(heightmap, k)
         out.append((probs[k][inside].numpy(), labels[inside].numpy().astype(np.uint8)))
     return out
+
+
+@torch.no_grad()
+def gripper_score_map(model: TwoStreamFCN, folder: Path) -> np.ndarray:
+    """(rows, cols) best probability of good over the 16 angles on the heightmap itself."""
+    heightmap = gripper_heightmap(folder)
+    probs = F.softmax(model(*_all_rotations(heightmap)), dim=1)[:, GOOD : GOOD + 1]
+    best = turn(probs, torch.arange(GRIPPER_ANGLES), back=True)[:, 0].amax(dim=0).numpy()
+    ys, xs = np.nonzero(heightmap.inside)
+    return best[ys.min() : ys.max() + 1, xs.min() : xs.max() + 1]
 
 
 def evaluate_fcn(out: Path, folders: list[Path]) -> dict:
