@@ -234,7 +234,10 @@ def _run_serve(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    stop.wait()
+    # Python runs signal handlers in the main thread between bytecodes; a signal the kernel
+    # hands to one of the servers' threads would not wake a wait without a timeout.
+    while not stop.wait(0.2):
+        pass
     servers.stop()
     return 0
 
