@@ -15,14 +15,13 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from service.config import EndEffectorConfig, PipelineConfig
-from service.errors import GraspdError
+from service.config import PipelineConfig
 from service.geometry import project, transform_points
 from service.inference import AffordanceModel
 from service.model_card import load_card
 from service.pipeline import preprocess
 from training.cache import cached_scenes
-from training.dataset import MANIFEST_FILE, load_labelled_scene
+from training.dataset import dataset_end_effectors, load_labelled_scene
 from training.evaluate import baseline_scorer, evaluate
 from training.fcn_train import (
     FcnConfig,
@@ -89,12 +88,7 @@ def add_parser(sub) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    manifest = args.data / MANIFEST_FILE
-    if not manifest.exists():
-        raise GraspdError(f"{manifest}: no such file; --data must be a graspd-data folder")
-    end_effectors = EndEffectorConfig.model_validate(
-        json.loads(manifest.read_text())["generator"]["end_effectors"]
-    )
+    end_effectors = dataset_end_effectors(args.data)
     by_split = folders_by_split(args.data)
     results: dict = {"hardware": platform.processor() or platform.machine(), "methods": {}}
     for effector, steps in zip(("suction", "gripper"), args.fcn_steps, strict=True):

@@ -24,7 +24,7 @@ from PIL import Image
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from service.config import EndEffectorConfig
-from service.errors import describe_validation_error
+from service.errors import GraspdError, describe_validation_error
 from service.geometry import invert, is_rigid, transform_points
 from service.heightmap import HeightmapGrid, fill_holes, heightmap
 from service.pipeline import PreprocessResult, fuse_views
@@ -112,6 +112,16 @@ class LabelledScene:
     gripper_lines: list[GripperLine]
     """In the bin frame of spec.gripper.T_world_bin."""
     folder: Path
+
+
+def dataset_end_effectors(data: Path) -> EndEffectorConfig:
+    """The end effectors a dataset folder was annotated for (its manifest's generator)."""
+    manifest = data / MANIFEST_FILE
+    if not manifest.exists():
+        raise GraspdError(f"{manifest}: no such file; --data must be a graspd-data folder")
+    return EndEffectorConfig.model_validate(
+        json.loads(manifest.read_text())["generator"]["end_effectors"]
+    )
 
 
 def read_labels_spec(folder: str | Path) -> LabelsSpec:

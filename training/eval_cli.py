@@ -10,10 +10,10 @@ from pathlib import Path
 
 from PIL import Image
 
-from service.config import EndEffectorConfig, PipelineConfig
+from service.config import PipelineConfig
 from service.errors import GraspdError
 from training.cache import cached_scenes
-from training.dataset import MANIFEST_FILE
+from training.dataset import dataset_end_effectors
 from training.evaluate import baseline_scorer, evaluate, model_scorer
 from training.metrics import TOP_PERCENT
 from training.pictures import line_chart
@@ -67,12 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> dict:
-    manifest = args.data / MANIFEST_FILE
-    if not manifest.exists():
-        raise GraspdError(f"{manifest}: no such file; --data must be a graspd-data folder")
-    end_effectors = EndEffectorConfig.model_validate(
-        json.loads(manifest.read_text())["generator"]["end_effectors"]
-    )
+    end_effectors = dataset_end_effectors(args.data)
     by_split = folders_by_split(args.data)
     results: dict = {
         "method": args.method,
