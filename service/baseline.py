@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from service.config import SuctionCup, TwoFingerGripper
 from service.grasps import GRIPPER_ANGLES, closing_direction, gripper_angle_rad
-from service.heightmap import HeightmapGrid, fill_holes, heightmap, sample_nearest
+from service.heightmap import HeightmapGrid, occupancy_heightmap, sample_nearest
 
 
 def suction_scores(
@@ -66,10 +66,20 @@ def gripper_scores(
     of the finger depth) two fingers either side of the point reach below it without touching
     anything, at the best opening up to the maximum; zero unless the point is the local top
     (nothing within 5 mm of it stands more than 3 mm higher). Unseen cells count as occupied."""
-    grid = HeightmapGrid(bin_size_m[0], bin_size_m[1], resolution_m)
-    height, _ = fill_holes(*heightmap(points_bin, np.zeros_like(points_bin), grid))
-    height = np.where(np.isnan(height), np.inf, height)
-    p = points_bin[query]
+    grid, height = occupancy_heightmap(points_bin, bin_size_m, resolution_m)
+    return gripper_scores_on(grid, height, points_bin[query], gripper, n)
+
+
+def gripper_scores_on(
+    grid: HeightmapGrid,
+    height: np.ndarray,
+    p: np.ndarray,
+    gripper: TwoFingerGripper,
+    n: int = GRIPPER_ANGLES,
+) -> np.ndarray:
+    """gripper_scores of the (M, 3) points `p` on an occupancy heightmap already made
+    (service.heightmap.occupancy_heightmap)."""
+    resolution_m = grid.resolution_m
     uv = grid.to_pixel(p[:, :2])
     around = maximum_filter(np.where(np.isinf(height), -np.inf, height), size=5)
     peak = p[:, 2] >= sample_nearest(around, uv) - 0.003
@@ -79,15 +89,15 @@ def gripper_scores(
     across = np.linspace(-w / 2, w / 2, 5)
     openings = np.linspace(0.02, gripper.max_opening_m, 4)
     half = n // 2 if n % 2 == 0 else n
-    scores = np.zeros((half, len(query)))
+    scores = np.zeros((half, len(p)))
     for k in range(half):
         d3 = closing_direction(float(gripper_angle_rad(k, n)))
         d = np.array([d3[0], -d3[1]]) / resolution_m  # pixel axes: v grows along -y
         q = np.array([d[1], -d[0]])  # across the closing, pixels per metre
         offsets = along[:, None, None] * d + across[None, :, None] * q  # (3, 5, 2)
-        best = np.zeros(len(query))
+        best = np.zeros(len(p))
         for opening in openings:
-            reach = np.full(len(query), np.inf)
+            reach = np.full(len(p), np.inf)
             for side in (-1.0, 1.0):
                 centre = uv + side * (opening / 2 + t / 2) * d
                 footprint = centre[:, None, None, :] + offsets[None]

@@ -18,7 +18,7 @@ from typing import Literal
 
 import numpy as np
 
-from service.baseline import gripper_scores, suction_scores
+from service.baseline import gripper_scores_on, suction_scores
 from service.config import EndEffectorConfig, PipelineConfig
 from service.draw import draw_grasps
 from service.errors import DeadlineExceededError, RequestError, SceneError
@@ -36,7 +36,7 @@ from service.grasps import (
     suction_clear_of_walls,
     suction_rotations,
 )
-from service.heightmap import HeightmapGrid, fill_holes, heightmap
+from service.heightmap import occupancy_heightmap
 from service.inference import AffordanceModel
 from service.model_card import ModelCard, find_cards
 from service.pipeline import PreprocessResult, preprocess
@@ -221,20 +221,18 @@ class Detector:
         i = result.sample
         points = result.points_bin[i]
         gripper = self.effectors.gripper
+        grid, height = occupancy_heightmap(result.points_bin, result.bin_size_m)
         if "gripper" in self.models:
             scores = self.models["gripper"].network.scores(
                 points, result.colors[i], result.normals_bin[i]
             )
         else:
-            scores = gripper_scores(result.points_bin, i, result.bin_size_m, gripper)
+            scores = gripper_scores_on(grid, height, points, gripper)
         flat = np.argsort(-scores.ravel(), kind="stable")[:CANDIDATES]
         flat = flat[scores.ravel()[flat] > 0]
         k, m = np.divmod(flat, scores.shape[1])
         contact = points[m].astype(np.float64)
         theta = gripper_angle_rad(k, GRIPPER_ANGLES).astype(np.float64)
-        grid = HeightmapGrid(result.bin_size_m[0], result.bin_size_m[1])
-        height, _ = fill_holes(*heightmap(result.points_bin, result.colors, grid))
-        height = np.where(np.isnan(height), np.inf, height)
         centre, width, depth = gripper_opening(height, grid, contact, theta, gripper)
         clear = gripper_clear_of_walls(centre, theta, width, result.bin_size_m, gripper)
         clear &= depth >= gripper.min_depth_m

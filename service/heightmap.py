@@ -108,3 +108,13 @@ def fill_holes(
         height[take] = best_h[take]
         color[take] = best_c[take]
     return height, color
+
+
+def occupancy_heightmap(
+    points_bin: np.ndarray, bin_size_m: tuple[float, float, float], resolution_m: float = 0.002
+) -> tuple[HeightmapGrid, np.ndarray]:
+    """The bin's grid and (rows, cols) heights with pinholes filled and unseen cells at +inf:
+    what a tool must clear (an unseen cell counts as occupied)."""
+    grid = HeightmapGrid(bin_size_m[0], bin_size_m[1], resolution_m)
+    height, _ = fill_holes(*heightmap(points_bin, np.zeros_like(points_bin), grid))
+    return grid, np.where(np.isnan(height), np.inf, height)

@@ -51,7 +51,7 @@ def test_line_labels_take_the_angle_and_its_opposite():
     theta = 2 * np.pi * k / GRIPPER_ANGLES
     du, dv = -np.sin(theta), -np.cos(theta)
     line = PixelLine(50 - 5 * du, 40 - 5 * dv, 50 + 5 * du, 40 + 5 * dv, GOOD)
-    labels = line_labels([line], (80, 100), (0, 0), 0.002)
+    labels = line_labels([line], (80, 100), (0, 0))
     rows = {int(r) for r in np.nonzero(labels.reshape(GRIPPER_ANGLES, -1).max(axis=1))[0]}
     assert rows == {k, k + 8}
     assert labels[k, 40, 50] == GOOD and labels[k, 40, 61] == 0  # within the line's length

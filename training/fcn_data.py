@@ -88,13 +88,13 @@ def gripper_heightmap(folder: Path, multiple: int = 16) -> GripperHeightmap:
     inside = np.zeros((side, side), bool)
     inside[top : top + rows, left : left + cols] = True
     lines = read_via_lines(folder / g.file, g.image, g.attribute)
-    labels = line_labels(lines, (side, side), (left, top), g.resolution_m)
+    labels = line_labels(lines, (side, side), (left, top))
     labels[:, ~inside] = NEUTRAL
     return GripperHeightmap(canvas, heights, inside, labels)
 
 
 def line_labels(
-    lines: list[PixelLine], shape: tuple[int, int], offset: tuple[int, int], resolution_m: float
+    lines: list[PixelLine], shape: tuple[int, int], offset: tuple[int, int]
 ) -> np.ndarray:
     """(16, rows, cols) classes: each line's class on the pixels within its length of its
     centre, in the rotation of its angle and the opposite one; good and bad overlapping stay
