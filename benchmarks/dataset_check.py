@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from service.config import PipelineConfig
-from service.errors import BinNotFoundError
-from service.geometry import rotation_angle_rad
-from service.pipeline import preprocess
-from training.annotations import BAD, GOOD
-from training.dataset import load_labelled_scene, point_labels
-from training.stats import scene_folders
+from service.core.config import PipelineConfig
+from service.core.errors import BinNotFoundError
+from service.core.geometry import rotation_angle_rad
+from service.perception.pipeline import preprocess
+from training.data.annotation_tools import BAD, GOOD
+from training.data.labelled_scene import load_labelled_scene, point_labels
+from training.data.stats import scene_folders
 
 
 def main() -> None:

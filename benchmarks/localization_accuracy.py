@@ -11,13 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
-from service.config import LocalizationConfig
-from service.errors import BinNotFoundError
-from service.geometry import rotation_angle_rad, rotation_z
-from service.localization import localize_bin
-from service.pipeline import fuse_views
-from service.scene import load_scene
-from training.render import BinGeometry, DepthNoise, render_bin_scene
+from service.core.config import LocalizationConfig
+from service.core.errors import BinNotFoundError
+from service.core.geometry import rotation_angle_rad, rotation_z
+from service.core.scene import load_scene
+from service.perception.localization.localize import localize_bin
+from service.perception.pipeline import fuse_views
+from training.sim.render import BinGeometry, DepthNoise, render_bin_scene
 
 REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
 ACCEPT_ALL = LocalizationConfig(min_fit_quality=0.0)

@@ -71,7 +71,7 @@ def matmul_peak(size: int = 2048, runs: int = 5) -> float:
 
 def measure_one(onnx_path: str, effector: str, head: str, n: int, runs: int) -> dict:
     """Latency and peak memory of one network, in this process (run as a child)."""
-    from service.inference import AffordanceModel
+    from service.grasping.inference import AffordanceModel
 
     rss_before = _peak_rss_kib()
     model = AffordanceModel(Path(onnx_path), effector, head)
@@ -131,9 +131,9 @@ def main() -> None:
     import onnxruntime as ort
     import torch
 
-    from service.model_card import find_cards
-    from training.export import export
-    from training.models import gripper_model, suction_model
+    from service.grasping.model_card import find_cards
+    from training.gcn.deepgcn import gripper_model, suction_model
+    from training.gcn.onnx_export import export
 
     peak = matmul_peak()
     n = args.points

@@ -15,8 +15,8 @@ import statistics
 import time
 from pathlib import Path
 
-from service.pipeline import preprocess
-from service.scene import load_scene, sample_scene_dir
+from service.core.scene import load_scene, sample_scene_dir
+from service.perception.pipeline import preprocess
 
 REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata" / "arc-twocam"
 

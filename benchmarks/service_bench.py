@@ -20,9 +20,9 @@ from pathlib import Path
 
 import httpx
 
+from service.api.schemas import DetectOptions
 from service.client import GraspdClient, load_request
-from service.scene import sample_scene_dir
-from service.schemas import DetectOptions
+from service.core.scene import sample_scene_dir
 
 EFFECTORS = {"suction": ["suction"], "gripper": ["gripper"], "both": []}
 

@@ -15,9 +15,9 @@ import urllib.request
 from pathlib import Path
 from urllib.parse import urlparse
 
-from service.errors import GraspdError
-from service.scene import SCENE_FILE, parse_scene_spec
-from service.schemas import DetectOptions, DetectRequest, DetectResponse, ErrorResponse
+from service.api.schemas import DetectOptions, DetectRequest, DetectResponse, ErrorResponse
+from service.core.errors import GraspdError
+from service.core.scene import SCENE_FILE, parse_scene_spec
 
 
 class ClientError(GraspdError):
@@ -63,7 +63,7 @@ class GraspdClient:
         if self.scheme.startswith("grpc"):
             import grpc
 
-            from service.pb.graspd.v1 import graspd_pb2_grpc
+            from service.api.pb.graspd.v1 import graspd_pb2_grpc
 
             target = parsed.netloc
             self._channel = (
@@ -108,8 +108,8 @@ class GraspdClient:
     def _detect_grpc(self, request: DetectRequest) -> DetectResponse:
         import grpc
 
-        from service.pb.graspd.v1 import graspd_pb2
-        from service.protocol import from_proto, to_proto
+        from service.api.pb.graspd.v1 import graspd_pb2
+        from service.api.proto_convert import from_proto, to_proto
 
         metadata = [("x-api-key", self.api_key)] if self.api_key else None
         try:

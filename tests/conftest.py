@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from training.render import RenderedScene, render_bin_scene
+from training.sim.render import RenderedScene, render_bin_scene
 
 REALDATA = Path(
     os.environ.get("GRASPD_REALDATA", Path(__file__).resolve().parents[2] / "shared" / "realdata")
@@ -49,7 +49,7 @@ def sample_scene() -> Path:
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory) -> Path:
     """Five generated known-part scenes (four train, one test1), made once per session."""
-    from training.generate import GeneratorConfig, generate
+    from training.data.generate import GeneratorConfig, generate
 
     out = tmp_path_factory.mktemp("tiny") / "data"
     generate(out, 5, "known", 2, GeneratorConfig(), workers=1)
@@ -57,7 +57,7 @@ def tiny_dataset(tmp_path_factory) -> Path:
 
 
 def _start_servers(**settings):
-    from service.server import Servers, ServerSettings
+    from service.serve.servers import Servers, ServerSettings
 
     servers = Servers(ServerSettings(host="127.0.0.1", http_port=0, grpc_port=0, **settings))
     servers.start()

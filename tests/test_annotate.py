@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from service.geometry import make_transform
-from training.annotate import grasp_verdicts
-from training.annotations import BAD, GOOD, NEUTRAL
-from training.generate import GeneratorConfig, annotate_scene
-from training.parts import Part, cylinder, part_set
-from training.physics import settle_in_place
-from training.render import NO_NOISE, look_at
+from service.core.geometry import make_transform
+from training.data.annotation_tools import BAD, GOOD, NEUTRAL
+from training.data.auto_labels import grasp_verdicts
+from training.data.generate import GeneratorConfig, annotate_scene
+from training.sim.parts import Part, cylinder, part_set
+from training.sim.physics import settle_in_place
+from training.sim.render import NO_NOISE, look_at
 
 CONFIG = GeneratorConfig()
 PARTS = {p.name: p for p in part_set("known")}

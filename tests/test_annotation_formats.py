@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from training.annotations import (
+from training.data.annotation_tools import (
     BAD,
     GOOD,
     NEUTRAL,

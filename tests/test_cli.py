@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-from service.scene import write_scene
-from service.schemas import PreprocessReport
+from service.core.scene import write_scene
+from service.perception.preprocess_report import PreprocessReport
 
 
 def graspd(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "service.cli", *args],
+        [sys.executable, "-m", "service.cli.graspd", *args],
         capture_output=True,
         text=True,
         timeout=120,
@@ -45,7 +45,7 @@ def test_overlay_draws_the_fitted_bin(tmp_path):
     assert run.returncode == 0, run.stderr
     from PIL import Image
 
-    from service.scene import sample_scene_dir
+    from service.core.scene import sample_scene_dir
 
     drawn = np.asarray(Image.open(out))
     original = np.asarray(Image.open(sample_scene_dir() / "view.color.png"))

@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def run(*args, check=True):
     result = subprocess.run(
-        [sys.executable, "-m", "training.data_cli", *args],
+        [sys.executable, "-m", "training.cli.graspd_data", *args],
         capture_output=True,
         text=True,
         cwd=ROOT,
@@ -87,7 +87,7 @@ def test_eval_writes_the_papers_figures_for_the_baseline(tmp_path, tiny_dataset)
         [
             sys.executable,
             "-m",
-            "training.eval_cli",
+            "training.cli.graspd_eval",
             "--data",
             str(data),
             "--splits",
@@ -115,7 +115,7 @@ def test_eval_writes_the_papers_figures_for_the_baseline(tmp_path, tiny_dataset)
     assert Image.open(out / "precision-gripper.png").size == (640, 420)
     assert list((data / "cache").glob("*.npz"))
     missing = subprocess.run(
-        [sys.executable, "-m", "training.eval_cli", "--data", str(tmp_path)],
+        [sys.executable, "-m", "training.cli.graspd_eval", "--data", str(tmp_path)],
         capture_output=True,
         text=True,
         cwd=ROOT,

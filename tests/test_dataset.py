@@ -7,12 +7,12 @@ import shutil
 import numpy as np
 from PIL import Image
 
-from service.config import PipelineConfig
-from service.pipeline import preprocess
-from training.annotations import BAD, GOOD, PixelLine, read_pat_mask, via_export
-from training.dataset import load_labelled_scene, point_labels
-from training.generate import GeneratorConfig, generate_scene
-from training.labels import lines_to_pixels
+from service.core.config import PipelineConfig
+from service.perception.pipeline import preprocess
+from training.data.annotation_tools import BAD, GOOD, PixelLine, read_pat_mask, via_export
+from training.data.generate import GeneratorConfig, generate_scene
+from training.data.labelled_scene import load_labelled_scene, point_labels
+from training.data.labels_3d import lines_to_pixels
 
 CONFIG = GeneratorConfig()
 
@@ -53,7 +53,7 @@ def test_generated_scene_reads_back_and_converts_to_3d_labels(tmp_path):
 
 
 def test_users_scene_prepared_annotated_and_read(tmp_path, sample_scene):
-    from training.data_cli import main
+    from training.cli.graspd_data import main
 
     folder = tmp_path / "cell"
     shutil.copytree(sample_scene, folder)

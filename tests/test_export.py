@@ -6,8 +6,8 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from training.export import Affordance, export
-from training.models import DeepGCN
+from training.gcn.deepgcn import DeepGCN
+from training.gcn.onnx_export import Affordance, export
 
 
 def session(path):
@@ -69,8 +69,8 @@ def test_multi_angle_gripper_exports_one_cloud_to_sixteen_rows(tmp_path):
 @pytest.fixture(scope="module")
 def real_cloud(realdata):
     """2048 sampled points of a real SR300 scene, preprocessed by the service."""
-    from service.pipeline import preprocess, sample_indices
-    from service.scene import load_scene
+    from service.core.scene import load_scene
+    from service.perception.pipeline import preprocess, sample_indices
 
     result = preprocess(load_scene(realdata / "arc-suction"))
     idx, _ = sample_indices(len(result.points_bin), 2048, 0)
@@ -86,8 +86,8 @@ def test_onnx_ranks_a_real_scene_as_torch_does(tmp_path, real_cloud, variant, ef
     onnxruntime and torch. The paper variant may flip near-tied feature-space neighbours,
     which spread through its dynamic layers: measured 0.55 of them shared for the 14-layer
     suction net, 0.9-1.0 per rotation for the 7-layer gripper (fast: 1.0); chance is 0.01."""
-    from service.inference import AffordanceModel, network_input
-    from training.models import gripper_model, suction_model
+    from service.grasping.inference import AffordanceModel, network_input
+    from training.gcn.deepgcn import gripper_model, suction_model
 
     torch.manual_seed(0)
     model = (suction_model if effector == "suction" else gripper_model)(variant).eval()
@@ -105,7 +105,7 @@ def test_onnx_ranks_a_real_scene_as_torch_does(tmp_path, real_cloud, variant, ef
 
 @pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
 def test_half_stored_weights_halve_the_file_and_keep_the_ranking(tmp_path):
-    from training.export import store_half
+    from training.gcn.onnx_export import store_half
 
     torch.manual_seed(2)
     model = DeepGCN(9, 3, "fast", k=8, channels=32).eval()

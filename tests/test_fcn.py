@@ -9,14 +9,14 @@ import numpy as np
 import pytest
 import torch
 
-from service.grasps import GRIPPER_ANGLES, closing_direction
-from service.heightmap import HeightmapGrid, heightmap
-from training.annotations import GOOD, PixelLine
-from training.fcn import TwoStreamFCN
-from training.fcn_data import gripper_heightmap, line_labels, turn
-from training.fcn_train import FcnConfig, evaluate_fcn, load_fcn, suction_scores, train_fcn
-from training.metrics import Precision, mean_std
-from training.stats import folders_by_split
+from service.grasping.grasp_geometry import GRIPPER_ANGLES, closing_direction
+from service.perception.heightmap import HeightmapGrid, heightmap
+from training.data.annotation_tools import GOOD, PixelLine
+from training.data.stats import folders_by_split
+from training.eval.precision import Precision, mean_std
+from training.fcn.fcn_inputs import gripper_heightmap, line_labels, turn
+from training.fcn.train_fcn import FcnConfig, evaluate_fcn, load_fcn, suction_scores, train_fcn
+from training.fcn.two_stream_fcn import TwoStreamFCN
 
 pytestmark = pytest.mark.slow
 
@@ -106,7 +106,7 @@ def _figures(top1: float) -> dict:
 
 
 def test_verdicts_name_the_winner_and_the_margin():
-    from training.benchmark import verdicts
+    from training.eval.gcn_vs_fcn import verdicts
 
     methods = {
         "FCN ResNet-18": {"test1": _figures(0.60), "test2": _figures(0.50)},

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.config import SuctionCup, TwoFingerGripper
-from service.grasps import (
+from service.core.config import SuctionCup, TwoFingerGripper
+from service.grasping.grasp_geometry import (
     closing_direction,
     gripper_clear_of_walls,
     gripper_opening,
@@ -17,7 +17,7 @@ from service.grasps import (
     suction_clear_of_walls,
     suction_rotations,
 )
-from service.heightmap import HeightmapGrid
+from service.perception.heightmap import HeightmapGrid
 
 BIN = (0.6, 0.4, 0.2)
 

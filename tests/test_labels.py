@@ -3,12 +3,17 @@
 import numpy as np
 import pytest
 
-from service.geometry import make_transform
-from service.grasps import GRIPPER_ANGLES, angle_index, closing_direction, rotate_for_angle
-from service.heightmap import HeightmapGrid, fill_holes, heightmap
-from service.scene import View
-from training.annotations import BAD, GOOD, NEUTRAL, PixelLine
-from training.labels import (
+from service.core.geometry import make_transform
+from service.core.scene import View
+from service.grasping.grasp_geometry import (
+    GRIPPER_ANGLES,
+    angle_index,
+    closing_direction,
+    rotate_for_angle,
+)
+from service.perception.heightmap import HeightmapGrid, fill_holes, heightmap
+from training.data.annotation_tools import BAD, GOOD, NEUTRAL, PixelLine
+from training.data.labels_3d import (
     GripperLine,
     gripper_point_labels,
     lines_from_pixels,

@@ -7,12 +7,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from service.config import LocalizationConfig
-from service.errors import BinNotFoundError
-from service.geometry import rotation_angle_rad, rotation_z
-from service.localization import localize_bin
-from service.pipeline import fuse_views
-from training.render import BinGeometry
+from service.core.config import LocalizationConfig
+from service.core.errors import BinNotFoundError
+from service.core.geometry import rotation_angle_rad, rotation_z
+from service.perception.localization.localize import localize_bin
+from service.perception.pipeline import fuse_views
+from training.sim.render import BinGeometry
 
 
 def pose_error(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:

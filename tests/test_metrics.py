@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from service.baseline import gripper_scores, suction_scores
-from service.config import EndEffectorConfig
-from training.annotations import BAD, GOOD, NEUTRAL
-from training.metrics import Precision, mean_std
+from service.core.config import EndEffectorConfig
+from service.grasping.baseline import gripper_scores, suction_scores
+from training.data.annotation_tools import BAD, GOOD, NEUTRAL
+from training.eval.precision import Precision, mean_std
 
 EE = EndEffectorConfig()
 

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.inference import AffordanceModel
-from service.model_card import ModelCardError, find_cards, load_card
+from service.grasping.inference import AffordanceModel
+from service.grasping.model_card import ModelCardError, find_cards, load_card
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 
@@ -17,7 +17,7 @@ MODELS = Path(__file__).resolve().parent.parent / "models"
 @pytest.fixture(scope="module")
 def both_tests_dataset(tiny_dataset, tmp_path_factory):
     """The tiny dataset plus one novel-part scene, so that Test 1 and Test 2 both exist."""
-    from training.generate import GeneratorConfig, generate
+    from training.data.generate import GeneratorConfig, generate
 
     out = tmp_path_factory.mktemp("both") / "data"
     shutil.copytree(tiny_dataset, out)
@@ -31,8 +31,8 @@ def both_tests_dataset(tiny_dataset, tmp_path_factory):
     ("effector", "head"), [("suction", "per-rotation"), ("gripper", "multi-angle")]
 )
 def test_export_writes_a_card_that_pins_its_onnx(tmp_path, both_tests_dataset, effector, head):
-    from training.export_cli import main as export_main
-    from training.train import TrainConfig, train
+    from training.cli.graspd_export import main as export_main
+    from training.gcn.train_gcn import TrainConfig, train
 
     run = tmp_path / "run"
     train(

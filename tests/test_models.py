@@ -6,7 +6,7 @@ import math
 import pytest
 import torch
 
-from training.models import (
+from training.gcn.deepgcn import (
     DeepGCN,
     EdgeConv,
     dilate,

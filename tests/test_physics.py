@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from service.geometry import make_transform
-from training.parts import catalogue, part_set
-from training.physics import drop, settle_in_place
+from service.core.geometry import make_transform
+from training.sim.parts import catalogue, part_set
+from training.sim.physics import drop, settle_in_place
 
 BIN = (0.6, 0.4, 0.23)
 

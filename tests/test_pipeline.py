@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.config import PipelineConfig
-from service.errors import BinNotFoundError
-from service.geometry import invert, make_transform, transform_points
-from service.pipeline import depth_to_points, fuse_views, preprocess, sample_indices
-from service.scene import Scene, View, load_scene, sample_scene_dir
+from service.core.config import PipelineConfig
+from service.core.errors import BinNotFoundError
+from service.core.geometry import invert, make_transform, transform_points
+from service.core.scene import Scene, View, load_scene, sample_scene_dir
+from service.perception.pipeline import depth_to_points, fuse_views, preprocess, sample_indices
 
 
 def make_view(depth: np.ndarray, T_world_camera=None) -> View:

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from service.pointcloud import (
+from service.perception.pointcloud import (
     estimate_normals,
     orient_normals,
     statistical_outlier_mask,

@@ -12,8 +12,8 @@ import pytest
 from google.protobuf.descriptor import Descriptor, FieldDescriptor
 from pydantic import BaseModel
 
-from service.pb.graspd.v1 import graspd_pb2
-from service.schemas import DetectRequest, DetectResponse, StreamResult
+from service.api.pb.graspd.v1 import graspd_pb2
+from service.api.schemas import DetectRequest, DetectResponse, StreamResult
 
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ["graspd_pb2.py", "graspd_pb2.pyi", "graspd_pb2_grpc.py"]
@@ -136,15 +136,15 @@ def test_the_comparison_catches_a_difference():
 def test_generated_code_is_fresh(tmp_path):
     pytest.importorskip("grpc_tools")
     command = [
-        sys.executable, "-m", "grpc_tools.protoc", "-Iservice/pb=proto",
+        sys.executable, "-m", "grpc_tools.protoc", "-Iservice/api/pb=proto",
         f"--python_out={tmp_path}", f"--pyi_out={tmp_path}", f"--grpc_python_out={tmp_path}",
         "proto/graspd/v1/graspd.proto",
     ]  # fmt: skip
     subprocess.run(command, cwd=ROOT, check=True)
     for name in GENERATED:
-        fresh = (tmp_path / "service/pb/graspd/v1" / name).read_text()
-        assert fresh == (ROOT / "service/pb/graspd/v1" / name).read_text(), (
-            f"service/pb/graspd/v1/{name} is stale: regenerate with `{' '.join(command[1:])}` "
+        fresh = (tmp_path / "service/api/pb/graspd/v1" / name).read_text()
+        assert fresh == (ROOT / "service/api/pb/graspd/v1" / name).read_text(), (
+            f"service/api/pb/graspd/v1/{name} is stale: regenerate with `{' '.join(command[1:])}` "
             "and --*_out=."
         )
 
@@ -154,9 +154,9 @@ def test_the_http_json_is_the_protos_json(sample_scene):
     an HTTP response parses as a DetectResponse; both come back unchanged."""
     from google.protobuf import json_format
 
+    from service.api.proto_convert import from_proto
+    from service.api.schemas import DetectOptions, Grasp, Pose
     from service.client import load_request
-    from service.protocol import from_proto
-    from service.schemas import DetectOptions, Grasp, Pose
 
     request = load_request(sample_scene, DetectOptions(top_k=3, frames=["bin"]))
     message = json_format.Parse(request.model_dump_json(), graspd_pb2.DetectRequest())

@@ -6,10 +6,10 @@ import json
 
 import numpy as np
 
-from service.config import PipelineConfig
-from service.geometry import invert, transform_points
-from service.pipeline import crop_to_bin, depth_to_points, preprocess
-from service.scene import load_scene
+from service.core.config import PipelineConfig
+from service.core.geometry import invert, transform_points
+from service.core.scene import load_scene
+from service.perception.pipeline import crop_to_bin, depth_to_points, preprocess
 
 
 def test_arc_twocam_views_load_fuse_and_localize(realdata):

@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from service.geometry import invert, make_transform, transform_points
-from service.pipeline import depth_to_points
-from training.render import NO_NOISE, DepthNoise, box_mesh, look_at, render_view
+from service.core.geometry import invert, make_transform, transform_points
+from service.perception.pipeline import depth_to_points
+from training.sim.render import NO_NOISE, DepthNoise, box_mesh, look_at, render_view
 
 
 def test_depth_of_a_plane_seen_straight_down():

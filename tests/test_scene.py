@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from service.errors import SceneError
-from service.scene import load_scene, write_scene
+from service.core.errors import SceneError
+from service.core.scene import load_scene, write_scene
 
 
 @pytest.fixture(scope="module")

@@ -16,8 +16,8 @@ from pathlib import Path
 import httpx
 import pytest
 
+from service.api.schemas import DetectOptions
 from service.client import load_request
-from service.schemas import DetectOptions
 
 pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent

@@ -16,12 +16,12 @@ import pytest
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 from PIL import Image
 
+from service.api.pb.graspd.v1 import graspd_pb2, graspd_pb2_grpc
+from service.api.proto_convert import from_proto, to_proto
+from service.api.schemas import DetectOptions, DetectRequest, DetectResponse, StreamResult
 from service.client import ClientError, GraspdClient, load_request
-from service.detect import pose_matrix
-from service.pb.graspd.v1 import graspd_pb2, graspd_pb2_grpc
-from service.protocol import from_proto, to_proto
-from service.scene import encode_depth_png, write_scene
-from service.schemas import DetectOptions, DetectRequest, DetectResponse, StreamResult
+from service.core.scene import encode_depth_png, write_scene
+from service.grasping.detector import pose_matrix
 
 pytestmark = pytest.mark.slow
 

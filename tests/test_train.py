@@ -7,8 +7,8 @@ import json
 import pytest
 import torch
 
-from training.eval_cli import main as eval_main
-from training.train import TrainConfig, load_model, train
+from training.cli.graspd_eval import main as eval_main
+from training.gcn.train_gcn import TrainConfig, load_model, train
 
 
 @pytest.mark.slow
@@ -69,10 +69,10 @@ def test_multi_angle_labels_follow_the_turned_cloud(tiny_dataset):
     model is taught for k."""
     import numpy as np
 
-    from service.config import PipelineConfig
-    from training.cache import cached_scenes
-    from training.stats import scene_folders
-    from training.train import training_batch
+    from service.core.config import PipelineConfig
+    from training.data.cache import cached_scenes
+    from training.data.stats import scene_folders
+    from training.gcn.train_gcn import training_batch
 
     folders = [f for f, split in scene_folders(tiny_dataset) if split == "train"]
     scenes = cached_scenes(folders, tiny_dataset / "cache", PipelineConfig())

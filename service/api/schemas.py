@@ -1,0 +1,197 @@
+"""Messages at the service's boundaries, as validated pydantic models."""
+
+from __future__ import annotations
+
+import base64
+import math
+from typing import Annotated, Any, Literal
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    WithJsonSchema,
+    field_validator,
+)
+
+Base64 = Annotated[
+    bytes,
+    PlainSerializer(lambda b: base64.b64encode(b).decode("ascii"), when_used="json"),
+    WithJsonSchema({"type": "string", "format": "byte"}),
+]
+"""Raw bytes in Python; standard base64 in JSON (URL-safe accepted on input)."""
+
+EndEffector = Literal["suction", "gripper"]
+Frame = Literal["bin", "camera", "world"]
+END_EFFECTORS: tuple[EndEffector, ...] = ("suction", "gripper")
+FRAMES: tuple[Frame, ...] = ("bin", "camera", "world")
+
+
+class _Message(BaseModel):
+    """A message of the API: unknown fields are refused (a typo should not pass silently);
+    bytes are raw in Python and base64 in JSON."""
+
+    model_config = ConfigDict(extra="forbid", val_json_bytes="base64")
+
+
+class Vector3(_Message):
+    """A point or direction in metres (a bin cell is metres across, never kilometres)."""
+
+    x: float = Field(ge=-1e4, le=1e4, allow_inf_nan=False)
+    y: float = Field(ge=-1e4, le=1e4, allow_inf_nan=False)
+    z: float = Field(ge=-1e4, le=1e4, allow_inf_nan=False)
+
+
+class Quaternion(_Message):
+    """Unit quaternion (x, y, z, w)."""
+
+    x: float = Field(allow_inf_nan=False)
+    y: float = Field(allow_inf_nan=False)
+    z: float = Field(allow_inf_nan=False)
+    w: float = Field(allow_inf_nan=False)
+
+
+class Pose(_Message):
+    """A rigid pose: position in metres, orientation as a unit quaternion."""
+
+    position: Vector3
+    orientation: Quaternion
+
+    @field_validator("orientation")
+    @classmethod
+    def _unit(cls, q: Quaternion) -> Quaternion:
+        norm = math.hypot(q.x, q.y, q.z, q.w)
+        if abs(norm - 1.0) > 1e-3:
+            raise ValueError(f"expected a unit quaternion, got norm {norm:.4g}")
+        return q
+
+
+class BinSize(_Message):
+    """Inner bin size; a side left out is measured from the data."""
+
+    length_m: float | None = Field(default=None, gt=0, le=5, allow_inf_nan=False)
+    width_m: float | None = Field(default=None, gt=0, le=5, allow_inf_nan=False)
+    height_m: float | None = Field(default=None, gt=0, le=5, allow_inf_nan=False)
+
+
+class DetectOptions(_Message):
+    """What to detect and what to return."""
+
+    end_effectors: list[EndEffector] = Field(
+        default_factory=list, max_length=2, description="suction, gripper; empty: both"
+    )
+    top_k: int | None = Field(default=None, ge=1, le=100, description="grasps per end effector (5)")
+    min_distance_m: float | None = Field(
+        default=None,
+        ge=0,
+        le=1,
+        allow_inf_nan=False,
+        description="least distance between two returned grasps of one end effector (0.02 m)",
+    )
+    frames: list[Frame] = Field(
+        default_factory=list, max_length=3, description="bin, camera, world; empty: all three"
+    )
+    bin_size: BinSize | None = Field(default=None, description="overrides scene.json's bin")
+    bin_pose: Pose | None = Field(
+        default=None, description="bin pose in the world frame: skips localization"
+    )
+    picture: bool | None = Field(
+        default=None, description="return the colour image with the top grasps drawn (PNG)"
+    )
+    camera_view: int | None = Field(
+        default=None, ge=0, le=15, description="view whose camera frame the camera poses use (0)"
+    )
+
+
+class DetectRequest(_Message):
+    """A scene (scene.json as an object, images by file name, base64) and options."""
+
+    request_id: str = Field(default="", max_length=128, description="echoed; made up when empty")
+    scene: dict[str, Any] = Field(description="the content of scene.json (scene format v1)")
+    images: dict[str, Base64] = Field(
+        default_factory=dict, description="the image files scene.json names, base64"
+    )
+    options: DetectOptions = Field(default_factory=DetectOptions)
+
+
+class Poses(_Message):
+    """One tool pose in each frame asked for."""
+
+    bin: Pose | None = None
+    camera: Pose | None = None
+    world: Pose | None = None
+
+
+class Grasp(_Message):
+    """A grasp. Tool frame: z along the approach (into the part), y along the closing line."""
+
+    rank: int = Field(ge=1, description="1 is best, over all end effectors")
+    score: float = Field(ge=0, le=1, description="network probability or baseline score")
+    end_effector: EndEffector
+    poses: Poses
+    angle_index: int | None = Field(default=None, description="gripper: 0..15")
+    angle_rad: float | None = Field(default=None, description="gripper: angle about bin z")
+    width_m: float | None = Field(default=None, description="gripper: opening width")
+    contact_bin: Vector3 = Field(description="the scored surface point, bin frame")
+
+
+class BinInfo(_Message):
+    """Where the bin is and how well it fitted."""
+
+    pose_world: Pose
+    size_m: list[float] = Field(description="inner length, width, height")
+    localized: bool = Field(description="False when the caller gave the pose")
+    fit_quality: float | None = None
+    part_quality: dict[str, float] = Field(default_factory=dict)
+
+
+class ScorerInfo(_Message):
+    """Which scorer ran for an end effector."""
+
+    scorer: Literal["model", "baseline"]
+    model: str = Field(default="", description="model name; empty for baseline")
+    version: str = Field(default="", description="first 12 hex digits of the ONNX sha256")
+
+
+class DetectResponse(_Message):
+    """Ranked grasps, best first, and how the scene went."""
+
+    request_id: str
+    grasps: list[Grasp]
+    bin: BinInfo
+    timings_ms: dict[str, float] = Field(description="milliseconds per stage, and total")
+    scorers: dict[str, ScorerInfo]
+    warnings: list[str]
+    picture_png: Base64 | None = Field(default=None, description="PNG, base64 in JSON")
+
+
+ErrorKind = Literal[
+    "invalid_scene",
+    "invalid_request",
+    "bin_not_found",
+    "busy",
+    "deadline_exceeded",
+    "unauthenticated",
+    "payload_too_large",
+    "internal",
+]
+
+
+class Error(_Message):
+    kind: ErrorKind
+    message: str
+
+
+class ErrorResponse(_Message):
+    """Body of every HTTP error."""
+
+    error: Error
+
+
+class StreamResult(_Message):
+    """One result of DetectStream: the response or the error, tagged with the request id."""
+
+    request_id: str
+    result: DetectResponse | None = None
+    error: Error | None = None

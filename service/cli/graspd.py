@@ -1,0 +1,378 @@
+"""`graspd` command line: one program, one subcommand per job."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from pydantic import ValidationError
+
+from service.core.config import LocalizationConfig, PipelineConfig
+from service.core.errors import BinNotFoundError, GraspdError, SceneError, describe_validation_error
+
+if TYPE_CHECKING:
+    from service.perception.preprocess_report import PreprocessReport
+
+EXIT_USAGE = 2
+EXIT_BAD_SCENE = 2
+EXIT_BIN_NOT_FOUND = 3
+EXIT_SERVER = 4
+
+
+def _env(name: str, default, cast):
+    """A flag's default: environment variable `name` when set, else `default`."""
+    raw = os.environ.get(name)
+    if raw is None:
+        return default
+    try:
+        return cast(raw)
+    except ValueError:
+        raise SystemExit(f"error: {name}={raw!r} is not a valid {cast.__name__}") from None
+
+
+def _preprocess_parser(sub: argparse._SubParsersAction) -> None:
+    defaults = PipelineConfig()
+    p = sub.add_parser(
+        "preprocess",
+        help="localize the bin and turn a scene into the bin-frame cloud the models read",
+        description=(
+            "Read a scene folder (scene format v1: scene.json plus colour and depth images), "
+            "localize the bin, crop, downsample, filter and estimate normals in the bin frame, "
+            "and sample the network inputs. Prints the bin pose, fit quality, bin size, point "
+            "counts and milliseconds per stage. Exit status: 0 ok, 2 malformed scene or "
+            "invalid option, 3 bin not found. Every option can also be set by the "
+            "environment variable named in its help; a flag wins over the variable."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "scene",
+        nargs="?",
+        type=Path,
+        default=None,
+        help="scene folder (default: the bundled sample scene)",
+    )
+    p.add_argument("--out", type=Path, help="write the bin-frame cloud (colours, normals) as PLY")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    p.add_argument(
+        "--overlay",
+        type=Path,
+        help="write a PNG of the first camera's colour image with the fitted bin drawn",
+    )
+    loc = defaults.localization
+    for flag, env, cast, default, text in (
+        ("--seed", "GRASPD_SEED", int, defaults.seed, "seed of the point sampling"),
+        (
+            "--num-points",
+            "GRASPD_NUM_POINTS",
+            int,
+            defaults.num_points,
+            "points sampled for the networks",
+        ),
+        (
+            "--min-fit-quality",
+            "GRASPD_MIN_FIT_QUALITY",
+            float,
+            loc.min_fit_quality,
+            "least fraction of each visible part of the bin (rim, walls, floor) that must lie "
+            "on the data",
+        ),
+        (
+            "--rim-width",
+            "GRASPD_RIM_WIDTH",
+            float,
+            loc.rim_width_m,
+            "band (m) just outside the bin's opening where its top edge is looked for",
+        ),
+    ):
+        p.add_argument(
+            flag, type=cast, default=_env(env, default, cast), help=f"{text} (env {env})"
+        )
+    p.set_defaults(run=_run_preprocess)
+
+
+def _run_preprocess(args: argparse.Namespace) -> int:
+    from service.core.scene import load_scene, sample_scene_dir
+    from service.perception.pipeline import preprocess
+    from service.perception.preprocess_report import PreprocessReport
+
+    try:
+        config = PipelineConfig(
+            seed=args.seed,
+            num_points=args.num_points,
+            localization=LocalizationConfig(
+                min_fit_quality=args.min_fit_quality, rim_width_m=args.rim_width
+            ),
+        )
+    except ValidationError as exc:
+        print(f"error: invalid option: {describe_validation_error(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    folder = args.scene or sample_scene_dir()
+    try:
+        scene = load_scene(folder)
+        result = preprocess(scene, config)
+    except SceneError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_SCENE
+    except BinNotFoundError as exc:
+        print(f"error: {folder}: {exc}", file=sys.stderr)
+        return EXIT_BIN_NOT_FOUND
+    if args.out:
+        _write_ply(args.out, result)
+    if args.overlay:
+        from service.grasping.drawing import draw_bin
+
+        args.overlay.parent.mkdir(parents=True, exist_ok=True)
+        draw_bin(scene.views[0], result.T_world_bin, result.bin_size_m).save(args.overlay)
+    report = PreprocessReport.from_result(str(folder), result)
+    print(report.model_dump_json() if args.json else _text(report))
+    return 0
+
+
+def _text(r: PreprocessReport) -> str:
+    size = " x ".join(f"{v:.3f}" for v in r.bin_size_m)
+    measured = [
+        n for n, m in zip(("length", "width", "height"), r.bin_size_measured, strict=True) if m
+    ]
+    lines = [f"scene      {r.scene}"]
+    if r.localized:
+        parts = ", ".join(f"{k} {v:.2f}" for k, v in r.part_quality.items())
+        rmse = "n/a" if r.fit_rmse_m is None else f"{1000 * r.fit_rmse_m:.1f} mm"
+        lines.append(f"bin fit    quality {r.fit_quality:.2f} ({parts}), rmse {rmse}")
+    else:
+        lines.append("bin fit    pose given in scene.json (not localized)")
+    note = f" (measured: {', '.join(measured)})" if measured else ""
+    lines.append(f"bin size   {size} m{note}")
+    lines.append("T_world_bin")
+    lines += ["  " + " ".join(f"{v:9.4f}" for v in row) for row in r.T_world_bin]
+    lines.append(
+        "points     "
+        + ", ".join(f"{k} {v}" for k, v in r.num_points.items())
+        + f", sampled {r.sampled_points}"
+        + (" (with replacement)" if r.sampled_with_replacement else "")
+    )
+    lines.append("ms         " + ", ".join(f"{k} {v:.0f}" for k, v in r.timings_ms.items()))
+    lines += [f"warning    {w}" for w in r.warnings]
+    return "\n".join(lines)
+
+
+def _write_ply(path: Path, result) -> None:
+    import open3d as o3d
+
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(result.points_bin.astype(float)))
+    cloud.colors = o3d.utility.Vector3dVector(result.colors.astype(float))
+    cloud.normals = o3d.utility.Vector3dVector(result.normals_bin.astype(float))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not o3d.io.write_point_cloud(str(path), cloud):
+        raise SystemExit(f"error: could not write {path}")
+
+
+def _serve_parser(sub: argparse._SubParsersAction) -> None:
+    from service.serve.servers import ServerSettings
+
+    p = sub.add_parser(
+        "serve",
+        help="run the grasp-detection service: HTTP and gRPC in one process",
+        description=(
+            "Serve grasp detection over HTTP (POST /v1/detect, GET /healthz, /readyz, "
+            "/v1/models, /metrics, OpenAPI at /docs) and gRPC (graspd.v1.Graspd: Detect, "
+            "DetectStream; health and reflection). Loads the networks through their model cards "
+            "in --models, warms up on the bundled sample scene, then logs 'serving' (JSON lines "
+            "on stderr). SIGTERM or Ctrl-C stops accepting and lets in-flight requests finish "
+            "(--grace-s). Every option can also be set by the environment variable named in its "
+            "help; a flag wins over the variable."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    for name, field in ServerSettings.model_fields.items():
+        env = f"GRASPD_{name.upper()}"
+        flag = "--" + name.replace("_", "-")
+        default = field.default
+        if isinstance(default, bool):
+            raw = os.environ.get(env)
+            value = default if raw is None else raw.lower() in ("1", "true", "yes", "on")
+            p.add_argument(
+                flag,
+                action=argparse.BooleanOptionalAction,
+                default=value,
+                help=f"{field.description} (env {env})",
+            )
+            continue
+        p.add_argument(
+            flag,
+            default=os.environ.get(env, default),
+            metavar=name.upper(),
+            help=f"{field.description or name} (env {env})",
+        )
+    p.set_defaults(run=_run_serve)
+
+
+def _run_serve(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from service.serve import logs
+    from service.serve.servers import Servers, ServerSettings
+
+    try:
+        settings = ServerSettings.model_validate(
+            {name: getattr(args, name) for name in ServerSettings.model_fields}
+        )
+    except ValidationError as exc:
+        print(f"error: invalid option: {describe_validation_error(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    logs.configure(settings.log_level)
+    try:
+        servers = Servers(settings)
+        servers.start()
+    except (GraspdError, OSError, RuntimeError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    # Python runs signal handlers in the main thread between bytecodes; a signal the kernel
+    # hands to one of the servers' threads would not wake a wait without a timeout.
+    while not stop.wait(0.2):
+        pass
+    servers.stop()
+    return 0
+
+
+def _detect_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "detect",
+        help="send a scene to a running server and print the ranked grasps",
+        description=(
+            "Send a scene folder (scene format v1) to a graspd server over HTTP or gRPC and "
+            "print its grasps, best first: a table, or with --json the response object exactly "
+            "as the HTTP API returns it. Exit status: 0 ok, 2 the server refused the scene or "
+            "request, 3 bin not found, 4 the server busy, unreachable or failing."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "scene",
+        nargs="?",
+        type=Path,
+        default=None,
+        help="scene folder (default: the bundled sample)",
+    )
+    p.add_argument(
+        "--url",
+        default=_env("GRASPD_URL", "http://127.0.0.1:8080", str),
+        help="http://HOST:PORT or grpc://HOST:PORT (env GRASPD_URL)",
+    )
+    p.add_argument(
+        "--api-key", default=os.environ.get("GRASPD_API_KEY"), help="(env GRASPD_API_KEY)"
+    )
+    p.add_argument(
+        "--end-effector",
+        choices=["suction", "gripper", "both"],
+        default="both",
+        help="which end effector(s) to detect for",
+    )
+    p.add_argument("--top-k", type=int, default=5, help="grasps per end effector")
+    p.add_argument(
+        "--min-distance", type=float, default=0.02, help="least distance (m) between grasps"
+    )
+    p.add_argument("--json", action="store_true", help="print the response as JSON")
+    p.add_argument("--picture", type=Path, help="write the image with the grasps drawn (PNG)")
+    p.add_argument("--timeout", type=float, default=30.0, help="seconds to wait")
+    p.set_defaults(run=_run_detect)
+
+
+def _run_detect(args: argparse.Namespace) -> int:
+    from service.api.schemas import DetectOptions
+    from service.client import ClientError, GraspdClient, load_request
+    from service.core.scene import sample_scene_dir
+
+    try:
+        options = DetectOptions(
+            end_effectors=[] if args.end_effector == "both" else [args.end_effector],
+            top_k=args.top_k,
+            min_distance_m=args.min_distance,
+            picture=True if args.picture else None,
+        )
+        request = load_request(args.scene or sample_scene_dir(), options)
+        client = GraspdClient(args.url, api_key=args.api_key, timeout_s=args.timeout)
+    except ValidationError as exc:
+        print(f"error: invalid option: {describe_validation_error(exc)}", file=sys.stderr)
+        return EXIT_USAGE
+    except (OSError, ValueError, GraspdError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        with client:
+            response = client.detect(request)
+    except ClientError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return {
+            "invalid_scene": EXIT_BAD_SCENE,
+            "invalid_request": EXIT_USAGE,
+            "INVALID_ARGUMENT": EXIT_USAGE,
+            "bin_not_found": EXIT_BIN_NOT_FOUND,
+            "FAILED_PRECONDITION": EXIT_BIN_NOT_FOUND,
+        }.get(exc.kind, EXIT_SERVER)
+    if args.picture and response.picture_png:
+        args.picture.parent.mkdir(parents=True, exist_ok=True)
+        args.picture.write_bytes(response.picture_png)
+    if args.json:
+        print(response.model_dump_json(exclude_none=True))
+        return 0
+    print(_grasp_table(response))
+    return 0
+
+
+def _grasp_table(response) -> str:
+    lines = [
+        f"request {response.request_id}: {len(response.grasps)} grasps, "
+        f"{response.timings_ms.get('total', 0):.0f} ms on the server; "
+        + ", ".join(
+            f"{e} by {s.scorer}" + (f" {s.model}" if s.model else "")
+            for e, s in response.scorers.items()
+        ),
+        f"{'rank':>4} {'effector':8} {'score':>6}  {'x':>7} {'y':>7} {'z':>7}  "
+        f"{'qx':>7} {'qy':>7} {'qz':>7} {'qw':>7}  {'angle':>5} {'width':>6}   (world frame, m)",
+    ]
+    for g in response.grasps:
+        pose = g.poses.world or g.poses.bin or g.poses.camera
+        p, q = pose.position, pose.orientation
+        angle = "" if g.angle_index is None else f"{g.angle_index:5d}"
+        width = "" if g.width_m is None else f"{g.width_m:6.3f}"
+        lines.append(
+            f"{g.rank:4d} {g.end_effector:8} {g.score:6.3f}  {p.x:7.3f} {p.y:7.3f} {p.z:7.3f}  "
+            f"{q.x:7.3f} {q.y:7.3f} {q.z:7.3f} {q.w:7.3f}  {angle:>5} {width:>6}"
+        )
+    lines += [f"warning {w}" for w in response.warnings]
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="graspd",
+        description="Grasp detection for bin picking: RGB-D scenes in, ranked 6-DoF suction "
+        "and two-finger grasps out. `graspd serve` runs the HTTP and gRPC service; "
+        "`graspd detect` asks one; `graspd preprocess` shows what the pipeline makes of a scene.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    _serve_parser(sub)
+    _detect_parser(sub)
+    _preprocess_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except BrokenPipeError:  # the reader (`| head`) stopped reading: not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,110 @@
+"""Non-learned grasp scorers: the baseline the learned models are measured against, and the
+service's fallback when no model is there. Arrays in, arrays out; bin frame, metres.
+
+- Suction: surface flatness. Within the cup's radius the points lie on a plane, facing up
+  within reach, off the bin floor.
+- Gripper: a local height peak with finger clearance. For each of the 16 closing directions,
+  the point is the top of what is around it, and two fingers placed either side of it, at
+  some opening up to the maximum, reach down far enough without touching anything.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import maximum_filter
+from scipy.spatial import cKDTree
+
+from service.core.config import SuctionCup, TwoFingerGripper
+from service.grasping.grasp_geometry import GRIPPER_ANGLES, closing_direction, gripper_angle_rad
+from service.perception.heightmap import HeightmapGrid, occupancy_heightmap, sample_nearest
+
+
+def suction_scores(
+    points_bin: np.ndarray,
+    normals_bin: np.ndarray,
+    query: np.ndarray,
+    cup: SuctionCup,
+    neighbours: int = 96,
+    flatness_m: float = 0.001,
+) -> np.ndarray:
+    """(M,) score in [0, 1] of the points `query` (indices into the (N, 3) cloud): how flat
+    the surface is under the cup — exp(-(rms / flatness_m)^2), rms the distance from their
+    best-fit plane of all points within the cup's radius seen from above, whatever their
+    height (so a face's edge, with the lower surface beside it, is not flat; the pipeline's 5 cm
+    normals are too smooth to vary at the cup's scale) — times reachability (normal within the
+    cup's tilt) and a preference for the top of the pile (0.5 on the floor to 1 at the highest
+    point: what lies under others is stuck). Zero on the bin floor (within 5 mm of it) and
+    where under 8 points support the fit."""
+    tree = cKDTree(points_bin[:, :2])
+    _, idx = tree.query(
+        points_bin[query, :2], k=neighbours, distance_upper_bound=cup.diameter_m / 2
+    )
+    found = idx < len(points_bin)
+    count = found.sum(axis=1)
+    padded = np.vstack([points_bin, np.zeros((1, 3))])
+    near = padded[idx] * found[:, :, None]
+    mean = near.sum(axis=1) / np.maximum(count, 1)[:, None]
+    centred = (near - mean[:, None, :]) * found[:, :, None]
+    covariance = np.einsum("mki,mkj->mij", centred, centred) / np.maximum(count, 1)[:, None, None]
+    rms = np.sqrt(np.clip(np.linalg.eigvalsh(covariance)[:, 0], 0.0, None))
+    flat = np.exp(-((rms / flatness_m) ** 2))
+    reachable = normals_bin[query, 2] >= np.cos(cup.max_tilt_rad)
+    z = points_bin[query, 2]
+    on_top = 0.5 + 0.5 * z / max(float(points_bin[:, 2].max()), 1e-6)
+    return np.where(reachable & (z > 0.005) & (count >= 8), flat * on_top, 0.0)
+
+
+def gripper_scores(
+    points_bin: np.ndarray,
+    query: np.ndarray,
+    bin_size_m: tuple[float, float, float],
+    gripper: TwoFingerGripper,
+    n: int = GRIPPER_ANGLES,
+    resolution_m: float = 0.002,
+) -> np.ndarray:
+    """(n, M) score in [0, 1] per closing angle of the points `query`: how far (as a fraction
+    of the finger depth) two fingers either side of the point reach below it without touching
+    anything, at the best opening up to the maximum; zero unless the point is the local top
+    (nothing within 5 mm of it stands more than 3 mm higher). Unseen cells count as occupied."""
+    grid, height = occupancy_heightmap(points_bin, bin_size_m, resolution_m)
+    return gripper_scores_on(grid, height, points_bin[query], gripper, n)
+
+
+def gripper_scores_on(
+    grid: HeightmapGrid,
+    height: np.ndarray,
+    p: np.ndarray,
+    gripper: TwoFingerGripper,
+    n: int = GRIPPER_ANGLES,
+) -> np.ndarray:
+    """gripper_scores of the (M, 3) points `p` on an occupancy heightmap already made
+    (service.perception.heightmap.occupancy_heightmap)."""
+    resolution_m = grid.resolution_m
+    uv = grid.to_pixel(p[:, :2])
+    around = maximum_filter(np.where(np.isinf(height), -np.inf, height), size=5)
+    peak = p[:, 2] >= sample_nearest(around, uv) - 0.003
+
+    t, w = gripper.finger_thickness_m, gripper.finger_width_m
+    along = np.linspace(-t / 2, t / 2, 3)
+    across = np.linspace(-w / 2, w / 2, 5)
+    openings = np.linspace(0.02, gripper.max_opening_m, 4)
+    half = n // 2 if n % 2 == 0 else n
+    scores = np.zeros((half, len(p)))
+    for k in range(half):
+        d3 = closing_direction(float(gripper_angle_rad(k, n)))
+        d = np.array([d3[0], -d3[1]]) / resolution_m  # pixel axes: v grows along -y
+        q = np.array([d[1], -d[0]])  # across the closing, pixels per metre
+        offsets = along[:, None, None] * d + across[None, :, None] * q  # (3, 5, 2)
+        best = np.zeros(len(p))
+        for opening in openings:
+            reach = np.full(len(p), np.inf)
+            for side in (-1.0, 1.0):
+                centre = uv + side * (opening / 2 + t / 2) * d
+                footprint = centre[:, None, None, :] + offsets[None]
+                reach = np.minimum(
+                    reach, p[:, 2] - sample_nearest(height, footprint).max(axis=(1, 2))
+                )
+            depth = np.clip(reach, 0.0, gripper.finger_depth_m) / gripper.finger_depth_m
+            best = np.maximum(best, np.where(reach >= gripper.min_depth_m, depth, 0.0))
+        scores[k] = np.where(peak, best, 0.0)
+    return np.concatenate([scores, scores]) if half != n else scores

@@ -1,0 +1,333 @@
+"""Grasp detection: a request's scene -> the pipeline -> affordance scores (network or
+baseline) -> tool poses, dropped where they would hit the walls (or, for the gripper, where the
+fingers cannot reach the least grip depth beside the part), spread out, ranked.
+
+`Detector` holds the loaded networks and the settings; `detect` is safe to call from several
+threads at once (onnxruntime sessions are).
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from service.api.schemas import (
+    END_EFFECTORS,
+    FRAMES,
+    BinInfo,
+    DetectRequest,
+    DetectResponse,
+    Grasp,
+    Pose,
+    Poses,
+    Quaternion,
+    ScorerInfo,
+    Vector3,
+)
+from service.core.config import EndEffectorConfig, PipelineConfig
+from service.core.errors import DeadlineExceededError, RequestError, SceneError
+from service.core.geometry import invert, make_transform
+from service.core.scene import SCENE_FILE, Scene, build_scene, parse_scene_spec
+from service.grasping.baseline import gripper_scores_on, suction_scores
+from service.grasping.drawing import draw_grasps
+from service.grasping.grasp_geometry import (
+    GRIPPER_ANGLES,
+    GraspPose,
+    gripper_angle_rad,
+    gripper_clear_of_walls,
+    gripper_opening,
+    gripper_rotation,
+    quaternion_xyzw,
+    rotation_from_quaternion,
+    spread_out,
+    suction_clear_of_walls,
+    suction_rotations,
+)
+from service.grasping.inference import AffordanceModel
+from service.grasping.model_card import ModelCard, find_cards
+from service.perception.heightmap import occupancy_heightmap
+from service.perception.pipeline import PreprocessResult, preprocess
+
+log = logging.getLogger("graspd.detect")
+
+Policy = Literal["auto", "model", "baseline"]
+DEFAULT_TOP_K = 5
+DEFAULT_MIN_DISTANCE_M = 0.02
+DEFAULT_POINTS = 2048
+"""Points sampled per scene when no network says how many it was trained on."""
+CANDIDATES = 2000
+"""Best-scored points turned into poses per end effector before walls and spreading."""
+
+
+@dataclass(frozen=True)
+class LoadedModel:
+    card: ModelCard
+    network: AffordanceModel
+
+    def info(self) -> ScorerInfo:
+        return ScorerInfo(scorer="model", model=self.card.name, version=self.card.onnx.sha256[:12])
+
+
+class Detector:
+    """The loaded networks, the policy choosing network or baseline, and the settings.
+
+    `num_points`: points sampled per scene; by default the most any loaded network was
+    trained on (its card's `points`), else DEFAULT_POINTS."""
+
+    def __init__(
+        self,
+        models_dir: Path | None,
+        policy: dict[str, Policy],
+        num_points: int | None = None,
+        effectors: EndEffectorConfig | None = None,
+        threads: int = 0,
+        device: Literal["auto", "cpu", "cuda"] = "auto",
+    ) -> None:
+        self.effectors = effectors or EndEffectorConfig()
+        cards = find_cards(models_dir) if models_dir is not None and models_dir.is_dir() else {}
+        self.models: dict[str, LoadedModel] = {}
+        for effector in END_EFFECTORS:
+            choice = policy.get(effector, "auto")
+            card = cards.get(effector)
+            if choice == "model" and card is None:
+                raise ValueError(
+                    f"{effector} scorer 'model' asked for, but {models_dir} has no {effector} "
+                    "model card"
+                )
+            if card is not None and choice in ("auto", "model"):
+                network = AffordanceModel.from_card(card, models_dir, threads, device)
+                self.models[effector] = LoadedModel(card, network)
+                log.info(
+                    "loaded model",
+                    extra={
+                        "effector": effector,
+                        "model": card.name,
+                        "providers": network.providers,
+                    },
+                )
+            else:
+                log.info("baseline scorer", extra={"effector": effector, "policy": choice})
+        trained = [m.card.points for m in self.models.values()]
+        self.pipeline = PipelineConfig(
+            num_points=num_points or max(trained, default=DEFAULT_POINTS)
+        )
+
+    def scorers(self) -> dict[str, ScorerInfo]:
+        """Which scorer runs for each end effector."""
+        return {
+            e: self.models[e].info() if e in self.models else ScorerInfo(scorer="baseline")
+            for e in END_EFFECTORS
+        }
+
+    def detect(self, request: DetectRequest, deadline: float | None = None) -> DetectResponse:
+        """Ranked grasps for one request; `deadline` is a time.monotonic() value."""
+        start = time.perf_counter()
+        options = request.options
+        wanted = options.end_effectors or list(END_EFFECTORS)
+        frames = options.frames or list(FRAMES)
+        top_k = options.top_k or DEFAULT_TOP_K
+        spacing = (
+            DEFAULT_MIN_DISTANCE_M if options.min_distance_m is None else options.min_distance_m
+        )
+        timings: dict[str, float] = {}
+
+        t = time.perf_counter()
+        scene = scene_from_request(request)
+        view_index = options.camera_view or 0
+        if view_index >= len(scene.views):
+            raise RequestError(
+                f"options.camera_view: {view_index}, but the scene has {len(scene.views)} view(s)"
+            )
+        timings["decode"] = _ms(t)
+        _check(deadline)
+
+        result = preprocess(scene, self.pipeline)
+        timings.update({k: v for k, v in result.timings_ms.items() if k != "total"})
+        _check(deadline)
+
+        candidates: list[GraspPose] = []
+        for effector in dict.fromkeys(wanted):
+            t = time.perf_counter()
+            poses = (
+                self._suction(result, top_k, spacing)
+                if effector == "suction"
+                else self._gripper(result, top_k, spacing)
+            )
+            candidates += poses
+            timings[effector] = _ms(t)
+            _check(deadline)
+        candidates.sort(key=lambda g: -g.score)
+
+        view = scene.views[view_index]
+        T_camera_bin = invert(view.T_world_camera) @ result.T_world_bin
+        grasps = [
+            _grasp(rank, g, result.T_world_bin, T_camera_bin, frames)
+            for rank, g in enumerate(candidates, start=1)
+        ]
+        picture = None
+        if options.picture:
+            t = time.perf_counter()
+            image = draw_grasps(view, result.T_world_bin, result.bin_size_m, candidates)
+            buffer = io.BytesIO()
+            image.save(buffer, format="PNG")
+            picture = buffer.getvalue()
+            timings["picture"] = _ms(t)
+        timings["total"] = _ms(start)
+        warnings = list(result.warnings)
+        for effector in dict.fromkeys(wanted):
+            if not any(g.end_effector == effector for g in candidates):
+                warnings.append(f"no {effector} grasp found clear of the bin walls and parts")
+        scorers = self.scorers()
+        return DetectResponse(
+            request_id=request.request_id or uuid.uuid4().hex[:16],
+            grasps=grasps,
+            bin=_bin_info(result),
+            timings_ms={k: round(v, 2) for k, v in timings.items()},
+            scorers={e: scorers[e] for e in dict.fromkeys(wanted)},
+            warnings=warnings,
+            picture_png=picture,
+        )
+
+    def _suction(self, result: PreprocessResult, top_k: int, spacing: float) -> list[GraspPose]:
+        i = result.sample
+        points, normals = result.points_bin[i], result.normals_bin[i]
+        if "suction" in self.models:
+            scores = self.models["suction"].network.scores(points, result.colors[i], normals)
+        else:
+            scores = suction_scores(
+                result.points_bin, result.normals_bin, i, self.effectors.suction
+            )
+        order = np.argsort(-scores, kind="stable")[:CANDIDATES]
+        order = order[scores[order] > 0]
+        R = suction_rotations(normals[order].astype(np.float64))
+        contact = points[order].astype(np.float64)
+        clear = suction_clear_of_walls(contact, R, result.bin_size_m, self.effectors.suction)
+        kept = spread_out(contact, np.flatnonzero(clear), spacing, top_k)
+        return [
+            GraspPose(
+                "suction", float(scores[order[j]]), make_transform(R[j], contact[j]), contact[j]
+            )
+            for j in kept
+        ]
+
+    def _gripper(self, result: PreprocessResult, top_k: int, spacing: float) -> list[GraspPose]:
+        i = result.sample
+        points = result.points_bin[i]
+        gripper = self.effectors.gripper
+        grid, height = occupancy_heightmap(result.points_bin, result.bin_size_m)
+        if "gripper" in self.models:
+            scores = self.models["gripper"].network.scores(
+                points, result.colors[i], result.normals_bin[i]
+            )
+        else:
+            scores = gripper_scores_on(grid, height, points, gripper)
+        flat = np.argsort(-scores.ravel(), kind="stable")[:CANDIDATES]
+        flat = flat[scores.ravel()[flat] > 0]
+        k, m = np.divmod(flat, scores.shape[1])
+        contact = points[m].astype(np.float64)
+        theta = gripper_angle_rad(k, GRIPPER_ANGLES).astype(np.float64)
+        centre, width, depth = gripper_opening(height, grid, contact, theta, gripper)
+        clear = gripper_clear_of_walls(centre, theta, width, result.bin_size_m, gripper)
+        clear &= depth >= gripper.min_depth_m
+        kept = spread_out(centre, np.flatnonzero(clear), spacing, top_k)
+        return [
+            GraspPose(
+                "gripper",
+                float(scores[k[j], m[j]]),
+                make_transform(gripper_rotation(theta[j]), centre[j]),
+                contact[j],
+                angle_index=int(k[j]),
+                width_m=float(width[j]),
+            )
+            for j in kept
+        ]
+
+
+def scene_from_request(request: DetectRequest) -> Scene:
+    """The request's scene, with the options' bin size and pose in place of scene.json's."""
+    raw = dict(request.scene)
+    options = request.options
+    if options.bin_size is not None:
+        given = {k: v for k, v in options.bin_size.model_dump().items() if v is not None}
+        raw["bin"] = {**(raw.get("bin") or {}), **given}
+    if options.bin_pose is not None:
+        raw["bin_pose"] = pose_matrix(options.bin_pose).tolist()
+    spec = parse_scene_spec(raw, f"scene ({SCENE_FILE})")
+    missing = [
+        name for v in spec.views for name in (v.color, v.depth) if name not in request.images
+    ]
+    if missing:
+        raise SceneError(
+            f"images: {', '.join(sorted(set(missing)))} named in the scene but not uploaded "
+            f"(uploaded: {', '.join(sorted(request.images)) or 'none'})"
+        )
+    return build_scene(spec, lambda name: request.images[name], "images")
+
+
+def pose_matrix(pose: Pose) -> np.ndarray:
+    """(4, 4) of a Pose."""
+    q = pose.orientation
+    p = pose.position
+    return make_transform(rotation_from_quaternion([q.x, q.y, q.z, q.w]), [p.x, p.y, p.z])
+
+
+def pose_message(T: np.ndarray) -> Pose:
+    """The Pose of a (4, 4) rigid transform, rounded to 0.01 mm and 1e-6."""
+    x, y, z, w = quaternion_xyzw(T[:3, :3])
+    px, py, pz = (round(float(v), 5) for v in T[:3, 3])
+    return Pose(
+        position=Vector3(x=px, y=py, z=pz),
+        orientation=Quaternion(
+            x=round(float(x), 6), y=round(float(y), 6), z=round(float(z), 6), w=round(float(w), 6)
+        ),
+    )
+
+
+def _grasp(
+    rank: int,
+    g: GraspPose,
+    T_world_bin: np.ndarray,
+    T_camera_bin: np.ndarray,
+    frames: list[str],
+) -> Grasp:
+    in_frame = {"bin": np.eye(4), "world": T_world_bin, "camera": T_camera_bin}
+    poses = Poses(**{f: pose_message(in_frame[f] @ g.T_bin_tool) for f in frames})
+    c = [round(float(v), 5) for v in g.contact_bin]
+    gripper = g.end_effector == "gripper"
+    return Grasp(
+        rank=rank,
+        score=round(min(max(g.score, 0.0), 1.0), 5),
+        end_effector=g.end_effector,
+        poses=poses,
+        angle_index=g.angle_index,
+        angle_rad=round(float(gripper_angle_rad(g.angle_index)), 6) if gripper else None,
+        width_m=round(g.width_m, 5) if gripper else None,
+        contact_bin=Vector3(x=c[0], y=c[1], z=c[2]),
+    )
+
+
+def _bin_info(result: PreprocessResult) -> BinInfo:
+    fit = result.bin_fit
+    return BinInfo(
+        pose_world=pose_message(result.T_world_bin),
+        size_m=[round(v, 4) for v in result.bin_size_m],
+        localized=fit is not None,
+        fit_quality=None if fit is None else round(fit.fit_quality, 4),
+        part_quality={} if fit is None else {k: round(v, 4) for k, v in fit.part_quality.items()},
+    )
+
+
+def _check(deadline: float | None) -> None:
+    if deadline is not None and time.monotonic() > deadline:
+        raise DeadlineExceededError("the request's deadline passed during detection")
+
+
+def _ms(since: float) -> float:
+    return (time.perf_counter() - since) * 1000.0

@@ -1,0 +1,224 @@
+"""The scene pipeline: RGB-D views -> localized bin -> bin-frame cloud -> network features.
+
+Stages (each a pure function, each timed by `preprocess`):
+1. points:   depth -> points per view, invalid readings dropped, colours attached, to world;
+             several calibrated views fuse by concatenation in the world frame;
+2. localize: `T_world_bin` (localization module), or the pose the caller gave;
+3. crop:     to the bin frame, cropped to the inner volume;
+4. voxel:    2 mm voxel downsampling (mean position and colour);
+5. outliers: statistical outlier removal;
+6. normals:  from the neighbours within 5 cm, facing the camera that saw the point (up and out
+             of the surface);
+7. sample:   seeded random sample of 8192 points with indices into the cloud.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from service.core.config import PipelineConfig
+from service.core.errors import BinNotFoundError
+from service.core.geometry import invert, transform_points
+from service.core.scene import Scene, View
+from service.perception.localization.localize import BinFit, bin_size_in_frame, localize_bin
+from service.perception.pointcloud import (
+    estimate_normals,
+    statistical_outlier_mask,
+    voxel_downsample,
+)
+
+
+@dataclass(frozen=True)
+class WorldCloud:
+    """All views' valid readings fused in the world frame."""
+
+    points: np.ndarray
+    """(N, 3) float64 metres, world frame."""
+    colors: np.ndarray
+    """(N, 3) float32 RGB in 0..1."""
+    view_ids: np.ndarray
+    """(N,) int view index of each point."""
+
+
+def depth_to_points(view: View, max_range_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """One view's valid depth readings as world points (N, 3) and their colours (N, 3) in 0..1.
+
+    Invalid readings (0, negative, NaN, inf, beyond `max_range_m`) are dropped.
+    """
+    depth = view.depth_m
+    valid = np.isfinite(depth) & (depth > 0) & (depth <= max_range_m)
+    v, u = np.nonzero(valid)
+    z = depth[v, u].astype(np.float64)
+    K = view.K
+    x = (u - K[0, 2]) * z / K[0, 0]
+    y = (v - K[1, 2]) * z / K[1, 1]
+    points_camera = np.stack([x, y, z], axis=1)
+    colors = view.color[v, u].astype(np.float32) / 255.0
+    return transform_points(view.T_world_camera, points_camera), colors
+
+
+def fuse_views(views: list[View], max_range_m: float) -> WorldCloud:
+    """Depth -> world points for every view, concatenated (views are calibrated)."""
+    parts = [depth_to_points(view, max_range_m) for view in views]
+    return WorldCloud(
+        points=np.concatenate([p for p, _ in parts]),
+        colors=np.concatenate([c for _, c in parts]),
+        view_ids=np.concatenate(
+            [np.full(len(p), i, dtype=np.int64) for i, (p, _) in enumerate(parts)]
+        ),
+    )
+
+
+def crop_to_bin(
+    points_bin: np.ndarray, size_m: tuple[float, float, float], config: PipelineConfig
+) -> np.ndarray:
+    """(N,) bool: points inside the bin's inner volume (walls excluded)."""
+    L, W, H = size_m
+    m = config.crop_margin_m
+    return (
+        (np.abs(points_bin[:, 0]) <= L / 2 - m)
+        & (np.abs(points_bin[:, 1]) <= W / 2 - m)
+        & (points_bin[:, 2] >= -m)
+        & (points_bin[:, 2] <= H + config.crop_above_rim_m)
+    )
+
+
+def sample_indices(num_available: int, num_points: int, seed: int) -> tuple[np.ndarray, bool]:
+    """`num_points` random indices into a cloud of `num_available`; with replacement (and True)
+    only when there are too few points."""
+    rng = np.random.default_rng(seed)
+    replace = num_available < num_points
+    return rng.choice(num_available, size=num_points, replace=replace), replace
+
+
+@dataclass
+class PreprocessResult:
+    """The bin-frame cloud, the network inputs and how each stage went."""
+
+    T_world_bin: np.ndarray
+    """(4, 4) bin -> world."""
+    bin_fit: BinFit | None
+    """The localization's result; None when the caller gave the bin pose."""
+    bin_size_m: tuple[float, float, float]
+    bin_size_measured: tuple[bool, bool, bool]
+    """Parts of `bin_size_m` measured from the data: those the scene left out."""
+    points_bin: np.ndarray
+    """(M, 3) float32 metres, bin frame, after voxel and outlier filtering."""
+    colors: np.ndarray
+    """(M, 3) float32 RGB in 0..1."""
+    normals_bin: np.ndarray
+    """(M, 3) float32 unit normals, bin frame, facing the camera."""
+    sample: np.ndarray
+    """(num_points,) int64 indices into `points_bin`."""
+    sampled_with_replacement: bool
+    num_points: dict[str, int]
+    """Points after each stage."""
+    timings_ms: dict[str, float]
+    """Milliseconds per stage, plus `total`."""
+    warnings: list[str] = field(default_factory=list)
+
+    def suction_features(self) -> np.ndarray:
+        """(num_points, 9) float32 [x, y, z, r, g, b, nx, ny, nz] of the sampled points."""
+        i = self.sample
+        return np.concatenate([self.points_bin[i], self.colors[i], self.normals_bin[i]], axis=1)
+
+    def gripper_features(self) -> np.ndarray:
+        """(num_points, 6) float32 [x, y, z, r, g, b] of the sampled points."""
+        i = self.sample
+        return np.concatenate([self.points_bin[i], self.colors[i]], axis=1)
+
+
+class _Stopwatch:
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+
+    @contextmanager
+    def stage(self, name: str):
+        start = time.perf_counter()
+        yield
+        self.ms[name] = (time.perf_counter() - start) * 1000.0
+
+
+def preprocess(scene: Scene, config: PipelineConfig | None = None) -> PreprocessResult:
+    """Run every stage on a scene; raises BinNotFoundError when the bin cannot be localized."""
+    config = config or PipelineConfig()
+    clock = _Stopwatch()
+    start = time.perf_counter()
+    counts: dict[str, int] = {}
+    warnings: list[str] = []
+
+    with clock.stage("points"):
+        world = fuse_views(scene.views, config.max_range_m)
+    counts["points"] = len(world.points)
+
+    with clock.stage("localize"):
+        if scene.T_world_bin is None:
+            fit = localize_bin(
+                world.points, world.view_ids, scene.views, scene.bin_size_m, config.localization
+            )
+            T_world_bin, size = fit.T_world_bin, fit.size_m
+            warnings += fit.warnings
+        else:
+            fit, T_world_bin = None, scene.T_world_bin
+            size = scene.bin_size_m
+            if any(s is None for s in size):
+                size, more = bin_size_in_frame(world.points, T_world_bin, size)
+                warnings += more
+
+    with clock.stage("crop"):
+        T_bin_world = invert(T_world_bin)
+        points_bin = transform_points(T_bin_world, world.points)
+        inside = crop_to_bin(points_bin, size, config)
+        points_bin = points_bin[inside]
+        colors, view_ids = world.colors[inside], world.view_ids[inside]
+    counts["crop"] = len(points_bin)
+
+    with clock.stage("voxel"):
+        voxels = voxel_downsample(points_bin, config.voxel_m, colors, view_ids)
+    counts["voxel"] = len(voxels.points)
+
+    with clock.stage("outliers"):
+        keep = statistical_outlier_mask(
+            voxels.points, config.outlier_neighbors, config.outlier_std_ratio
+        )
+        points_bin, colors = voxels.points[keep], voxels.colors[keep]
+        view_ids = voxels.view_ids[keep]
+    counts["outliers"] = len(points_bin)
+
+    with clock.stage("normals"):
+        cameras_bin = np.array(
+            [transform_points(T_bin_world, v.T_world_camera[:3, 3][None])[0] for v in scene.views]
+        )
+        normals = estimate_normals(
+            points_bin, config.normal_radius_m, viewpoints=cameras_bin[view_ids]
+        )
+
+    with clock.stage("sample"):
+        if len(points_bin) == 0:
+            raise BinNotFoundError("the bin was localized but no points lie inside it")
+        sample, replaced = sample_indices(len(points_bin), config.num_points, config.seed)
+    if replaced:
+        warnings.append(
+            f"only {len(points_bin)} points in the bin: sampled {config.num_points} "
+            "with replacement"
+        )
+
+    clock.ms["total"] = (time.perf_counter() - start) * 1000.0
+    return PreprocessResult(
+        T_world_bin=T_world_bin,
+        bin_fit=fit,
+        bin_size_m=tuple(float(s) for s in size),
+        bin_size_measured=tuple(s is None for s in scene.bin_size_m),
+        points_bin=points_bin.astype(np.float32),
+        colors=colors.astype(np.float32),
+        normals_bin=normals.astype(np.float32),
+        sample=sample,
+        sampled_with_replacement=replaced,
+        num_points=counts,
+        timings_ms=clock.ms,
+        warnings=warnings,
+    )

@@ -1,0 +1,1 @@
+"""The training commands: graspd-data, graspd-train, graspd-eval, graspd-export."""

@@ -1,0 +1,106 @@
+"""Labelled scenes preprocessed once: the service's pipeline output and the per-point labels,
+kept as .npz under DIR/cache so that training steps and evaluation runs only sample."""
+
+from __future__ import annotations
+
+import hashlib
+import multiprocessing
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from service.core.config import PipelineConfig
+from service.perception.pipeline import preprocess
+from training.data.labelled_scene import load_labelled_scene, point_labels
+from training.progress import Progress
+
+
+@dataclass(frozen=True)
+class CachedScene:
+    """One preprocessed labelled scene (N points, bin frame)."""
+
+    name: str
+    points_bin: np.ndarray
+    """(N, 3) float32 metres."""
+    colors: np.ndarray
+    """(N, 3) float32 in [0, 1]."""
+    normals_bin: np.ndarray
+    """(N, 3) float32."""
+    bin_size_m: tuple[float, float, float]
+    suction: np.ndarray | None
+    """(N,) uint8 classes."""
+    gripper: np.ndarray | None
+    """(16, N) uint8 classes."""
+
+
+def _key(config: PipelineConfig) -> str:
+    return hashlib.sha256(config.model_dump_json().encode()).hexdigest()[:12]
+
+
+def cache_path(cache_dir: Path, folder: Path, config: PipelineConfig) -> Path:
+    return cache_dir / f"{folder.name}.{_key(config)}.npz"
+
+
+def build(folder: Path, path: Path, config: PipelineConfig) -> None:
+    """Preprocess `folder` (localizing the bin, as the service does) and store it at `path`."""
+    labelled = load_labelled_scene(folder)
+    result = preprocess(labelled.scene, config)
+    suction, gripper = point_labels(labelled, result)
+    arrays = {
+        "points_bin": result.points_bin,
+        "colors": result.colors,
+        "normals_bin": result.normals_bin,
+        "bin_size_m": np.array(result.bin_size_m),
+    }
+    if suction is not None:
+        arrays["suction"] = suction
+    if gripper is not None:
+        arrays["gripper"] = gripper
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temp = path.with_suffix(".tmp.npz")
+    np.savez(temp, **arrays)
+    temp.rename(path)
+
+
+def load(folder: Path, path: Path) -> CachedScene:
+    with np.load(path, allow_pickle=False) as z:
+        return CachedScene(
+            name=folder.name,
+            points_bin=z["points_bin"],
+            colors=z["colors"],
+            normals_bin=z["normals_bin"],
+            bin_size_m=tuple(float(v) for v in z["bin_size_m"]),
+            suction=z.get("suction"),
+            gripper=z.get("gripper"),
+        )
+
+
+def _build_job(job: tuple[str, str, str]) -> str:
+    folder, path, config = job
+    build(Path(folder), Path(path), PipelineConfig.model_validate_json(config))
+    return folder
+
+
+def cached_scenes(
+    folders: list[Path], cache_dir: Path, config: PipelineConfig, workers: int = 1
+) -> list[CachedScene]:
+    """The scenes, preprocessing (in parallel) those not cached yet. Scenes whose bin is not
+    found raise: a labelled scene the service cannot localize is worth knowing about."""
+    missing = [f for f in folders if not cache_path(cache_dir, f, config).exists()]
+    if missing:
+        jobs = [
+            (str(f), str(cache_path(cache_dir, f, config)), config.model_dump_json())
+            for f in missing
+        ]
+        progress = Progress(len(folders), "scenes preprocessed", done=len(folders) - len(missing))
+        if workers > 1 and len(jobs) > 1:
+            with multiprocessing.get_context("spawn").Pool(workers) as pool:
+                for _ in pool.imap_unordered(_build_job, jobs):
+                    progress.step()
+        else:
+            for job in jobs:
+                _build_job(job)
+                progress.step()
+        progress.close()
+    return [load(f, cache_path(cache_dir, f, config)) for f in folders]

@@ -1,0 +1,221 @@
+"""Labelled scenes: a scene folder (format v1) plus `labels.json` naming the annotation files.
+
+The same layout holds generated scenes and users' own annotated cells:
+
+    scene.json, view.color.png, view.depth.png   the scene (service.core.scene)
+    view.color_mask.png, config.json             suction: Pixel Annotation Tool id mask
+    heightmap.png, heightmap.depth.png           the bin-frame heightmap the lines are drawn on
+    gripper_via.json                             gripper: VGG Image Annotator lines
+    labels.json                                  which files hold what, and the bin frame used
+
+`graspd-data heightmap SCENE` makes the heightmap and a `labels.json` for a user's scene; the
+user then annotates with the two tools and the scene trains as it is.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from PIL import Image
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from service.core.config import EndEffectorConfig
+from service.core.errors import GraspdError, describe_validation_error
+from service.core.geometry import invert, is_rigid, transform_points
+from service.core.scene import Scene, encode_depth_png, load_scene
+from service.perception.heightmap import HeightmapGrid, fill_holes, heightmap
+from service.perception.pipeline import PreprocessResult, fuse_views
+from training.data.annotation_tools import (
+    AnnotationError,
+    PixelLine,
+    pat_mask_name,
+    read_pat_mask,
+    read_via_lines,
+    via_export,
+)
+from training.data.labels_3d import (
+    GripperLine,
+    gripper_point_labels,
+    lines_from_pixels,
+    lines_to_pixels,
+    suction_point_labels,
+)
+
+LABELS_FILE = "labels.json"
+MANIFEST_FILE = "manifest.json"
+"""A dataset folder's record of its scenes, seeds, splits and generator settings."""
+HEIGHTMAP_IMAGE = "heightmap.png"
+HEIGHTMAP_DEPTH = "heightmap.depth.png"
+VIA_FILE = "gripper_via.json"
+
+
+class SuctionLabels(BaseModel):
+    """Suction masks per view index, as Pixel Annotation Tool saved them."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    tool: Literal["pixel-annotation-tool"] = "pixel-annotation-tool"
+    masks: dict[int, str]
+    config: str | None = "config.json"
+
+
+class GripperLabels(BaseModel):
+    """Gripper lines drawn in VGG Image Annotator on the heightmap image."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    tool: Literal["via"] = "via"
+    file: str = VIA_FILE
+    image: str = HEIGHTMAP_IMAGE
+    attribute: str = "grasp"
+    resolution_m: float = Field(0.002, gt=0)
+    bin_size_m: tuple[float, float, float]
+    T_world_bin: list[list[float]]
+    """The bin frame the heightmap was made in."""
+
+    @field_validator("T_world_bin")
+    @classmethod
+    def _rigid(cls, value: list[list[float]]) -> list[list[float]]:
+        if np.asarray(value).shape != (4, 4) or not is_rigid(np.asarray(value, dtype=float)):
+            raise ValueError("expected a rigid 4x4 transform")
+        return value
+
+    @property
+    def grid(self) -> HeightmapGrid:
+        return HeightmapGrid(self.bin_size_m[0], self.bin_size_m[1], self.resolution_m)
+
+
+class LabelsSpec(BaseModel):
+    """The contents of labels.json."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    format: Literal["labels/v1"] = "labels/v1"
+    source: str = "user"
+    suction: SuctionLabels | None = None
+    gripper: GripperLabels | None = None
+    end_effectors: EndEffectorConfig | None = None
+
+
+@dataclass(frozen=True)
+class LabelledScene:
+    """A decoded scene with its annotations."""
+
+    scene: Scene
+    spec: LabelsSpec
+    suction_masks: dict[int, np.ndarray]
+    """View index -> (H, W) uint8 classes."""
+    gripper_lines: list[GripperLine]
+    """In the bin frame of spec.gripper.T_world_bin."""
+    folder: Path
+
+
+def dataset_end_effectors(data: Path) -> EndEffectorConfig:
+    """The end effectors a dataset folder was annotated for (its manifest's generator)."""
+    manifest = data / MANIFEST_FILE
+    if not manifest.exists():
+        raise GraspdError(f"{manifest}: no such file; --data must be a graspd-data folder")
+    return EndEffectorConfig.model_validate(
+        json.loads(manifest.read_text())["generator"]["end_effectors"]
+    )
+
+
+def read_labels_spec(folder: str | Path) -> LabelsSpec:
+    path = Path(folder) / LABELS_FILE
+    try:
+        return LabelsSpec.model_validate_json(path.read_text())
+    except FileNotFoundError:
+        raise AnnotationError(f"{path}: no such file (a labelled scene needs one)") from None
+    except ValidationError as exc:
+        raise AnnotationError(f"{path}: {describe_validation_error(exc)}") from None
+
+
+def load_labelled_scene(folder: str | Path) -> LabelledScene:
+    """Read a labelled scene; errors name the file and what is wrong."""
+    folder = Path(folder)
+    spec = read_labels_spec(folder)
+    scene = load_scene(folder)
+    masks = {}
+    if spec.suction:
+        for view, name in spec.suction.masks.items():
+            if not 0 <= view < len(scene.views):
+                raise AnnotationError(
+                    f"{folder / LABELS_FILE}: suction mask for view {view}, "
+                    f"but the scene has {len(scene.views)} views"
+                )
+            config = folder / spec.suction.config if spec.suction.config else None
+            masks[view] = read_pat_mask(folder / name, config)
+    lines: list[GripperLine] = []
+    if spec.gripper:
+        g = spec.gripper
+        drawn = read_via_lines(folder / g.file, g.image, g.attribute)
+        lines = lines_from_pixels(drawn, g.grid)
+    return LabelledScene(scene, spec, masks, lines, folder)
+
+
+def point_labels(
+    labelled: LabelledScene, result: PreprocessResult
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Per-point classes of a preprocessed labelled scene: suction (N,) and gripper (16, N),
+    None where the scene has no such annotation. Points are taken from the pipeline's bin
+    frame to the world and into the frame the annotation was made in."""
+    points_world = transform_points(result.T_world_bin, result.points_bin.astype(np.float64))
+    suction = gripper = None
+    if labelled.suction_masks:
+        suction = suction_point_labels(points_world, labelled.scene.views, labelled.suction_masks)
+    if labelled.spec.gripper:
+        T = np.asarray(labelled.spec.gripper.T_world_bin)
+        gripper, _ = gripper_point_labels(
+            transform_points(invert(T), points_world), labelled.gripper_lines
+        )
+    return suction, gripper
+
+
+def write_heightmap_images(
+    folder: Path, scene: Scene, T_world_bin: np.ndarray, grid: HeightmapGrid
+) -> None:
+    """The colour heightmap to annotate on, and its heights (16-bit PNG, 0.1 mm, 0 = none)."""
+    cloud = fuse_views(scene.views, 4.0)
+    points_bin = transform_points(invert(T_world_bin), cloud.points)
+    height, color = fill_holes(*heightmap(points_bin, cloud.colors, grid))
+    Image.fromarray((np.clip(color, 0, 1) * 255).astype(np.uint8)).save(folder / HEIGHTMAP_IMAGE)
+    (folder / HEIGHTMAP_DEPTH).write_bytes(encode_depth_png(np.where(height > 0, height, 0.0)))
+
+
+def write_labels(
+    folder: Path,
+    spec: LabelsSpec,
+    gripper_lines: list[GripperLine] | None = None,
+) -> None:
+    """Write labels.json (and the VIA file of `gripper_lines` when given)."""
+    if gripper_lines is not None and spec.gripper:
+        g = spec.gripper
+        drawn: list[PixelLine] = lines_to_pixels(gripper_lines, g.grid)
+        size = (folder / g.image).stat().st_size
+        export = via_export(drawn, g.image, size, g.attribute)
+        (folder / g.file).write_text(json.dumps(export, indent=1) + "\n")
+    (folder / LABELS_FILE).write_text(spec.model_dump_json(indent=2) + "\n")
+
+
+def user_labels_spec(
+    color_images: list[str],
+    T_world_bin: np.ndarray,
+    bin_size_m: tuple[float, float, float],
+    resolution_m: float,
+) -> LabelsSpec:
+    """labels.json for a user's scene: the files the two tools will save to."""
+    return LabelsSpec(
+        source="user",
+        suction=SuctionLabels(
+            masks={i: pat_mask_name(name) for i, name in enumerate(color_images)}
+        ),
+        gripper=GripperLabels(
+            bin_size_m=tuple(bin_size_m),
+            T_world_bin=T_world_bin.tolist(),
+            resolution_m=resolution_m,
+        ),
+    )

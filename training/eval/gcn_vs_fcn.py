@@ -1,0 +1,333 @@
+"""`graspd-eval benchmark`: the paper's comparison, reproducible by one command. For each end
+effector and test set: the non-learned baseline, the GCNs (from their model cards: the figures
+graspd-export measured on the ONNX files) and the two-stream FCN (trained here unless its run
+folder already holds one), with the same metric code; then docs/benchmark.md with the tables,
+the precision curves, example overlays and who wins by how much, next to the paper's claim."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from service.core.config import PipelineConfig
+from service.core.geometry import project, transform_points
+from service.grasping.inference import AffordanceModel
+from service.grasping.model_card import load_card
+from service.perception.pipeline import preprocess
+from training.data.cache import cached_scenes
+from training.data.labelled_scene import dataset_end_effectors, load_labelled_scene
+from training.data.pictures import line_chart
+from training.data.stats import folders_by_split
+from training.eval.evaluate import baseline_scorer, evaluate
+from training.eval.precision import TOP_PERCENT
+from training.fcn.train_fcn import (
+    FcnConfig,
+    evaluate_fcn,
+    gripper_score_map,
+    load_fcn,
+    step_seconds,
+    suction_scores,
+    train_fcn,
+)
+
+SPLITS = {"test1": "Test 1 (known parts)", "test2": "Test 2 (novel parts)"}
+PAPER_CLAIM = {
+    ("suction", "test1"): "GCN ahead of FCN on top-1 by 1.8 points",
+    ("gripper", "test1"): "GCN ahead of FCN on top-1 by 1.7 points",
+    ("gripper", "test2"): "FCN generalizes better than the GCN",
+    ("suction", "test2"): "(no separate claim)",
+}
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "benchmark",
+        help="GCN vs FCN vs baseline on Test 1 and Test 2, written to docs/benchmark.md",
+        description=__doc__,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--data", type=Path, required=True, help="dataset folder (manifest.json)")
+    p.add_argument(
+        "--gcn",
+        type=Path,
+        nargs="+",
+        default=[Path("models/suction.json"), Path("models/gripper.json")],
+        help="model cards of the GCNs to compare (default: the shipped ones)",
+    )
+    p.add_argument(
+        "--fcn",
+        type=Path,
+        default=Path("runs/fcn"),
+        help="parent of the FCN run folders (EFFECTOR-rDEPTH)",
+    )
+    p.add_argument(
+        "--fcn-depth",
+        type=int,
+        choices=[18, 50, 101],
+        default=18,
+        help="ResNet depth of the FCN trunks (paper: 101; 18 fits CPU time)",
+    )
+    p.add_argument(
+        "--fcn-steps",
+        type=int,
+        nargs=2,
+        default=[5000, 20000],
+        metavar=("SUCTION", "GRIPPER"),
+        help="FCN training steps when its run folder holds none (paper: 5000 and 20000)",
+    )
+    p.add_argument("--runs", type=int, default=5, help="samplings for the baseline (default 5)")
+    p.add_argument("--points", type=int, default=2048, help="points sampled for the baseline")
+    p.add_argument("--out", type=Path, default=Path("docs"), help="folder of benchmark.md")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    end_effectors = dataset_end_effectors(args.data)
+    by_split = folders_by_split(args.data)
+    results: dict = {"hardware": platform.processor() or platform.machine(), "methods": {}}
+    for effector, steps in zip(("suction", "gripper"), args.fcn_steps, strict=True):
+        methods = results["methods"].setdefault(effector, {})
+        run_dir = args.fcn / f"{effector}-r{args.fcn_depth}"
+        if not (run_dir / "fcn.pt").exists():
+            train_fcn(
+                FcnConfig(effector=effector, depth=args.fcn_depth, steps=steps),
+                by_split["train"],
+                run_dir,
+            )
+        summary = json.loads((run_dir / "summary.json").read_text())
+        methods[f"FCN ResNet-{args.fcn_depth}"] = {
+            "unit": "pixels",
+            "training": {
+                "steps": summary["config"]["steps"],
+                "scale": summary["config"]["scale"],
+                "wall_time_s": summary["wall_time_s"],
+                "hardware": summary["hardware"],
+            },
+            **{s: evaluate_fcn(run_dir, by_split[s]) for s in SPLITS},
+        }
+        for path in args.gcn:
+            card = load_card(path)
+            if card.effector != effector:
+                continue
+            methods[f"GCN {card.variant}, {card.head}, {card.training.steps} steps"] = {
+                "unit": f"points ({card.points} sampled, {card.evaluation.runs} runs, "
+                "from the card)",
+                "training": {
+                    "steps": card.training.steps,
+                    "wall_time_s": card.training.wall_time_s,
+                    "hardware": card.training.hardware,
+                },
+                **{s: getattr(card.evaluation, s).model_dump() for s in SPLITS},
+            }
+        baseline = baseline_scorer(effector, end_effectors)
+        methods["non-learned baseline"] = {
+            "unit": f"points ({args.points} sampled, {args.runs} runs)",
+            "training": None,
+        }
+        for s in SPLITS:
+            scenes = cached_scenes(by_split[s], args.data / "cache", PipelineConfig())
+            start = time.perf_counter()
+            figures = evaluate(scenes, effector, baseline, args.runs, args.points)
+            figures["seconds"] = time.perf_counter() - start
+            methods["non-learned baseline"][s] = figures
+    results["trunks"] = {
+        effector: {
+            depth: step_seconds(FcnConfig(effector=effector, depth=depth), by_split["train"])
+            for depth in (18, 101)
+        }
+        for effector in ("suction", "gripper")
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "benchmark.json").write_text(json.dumps(results, indent=2) + "\n")
+    images = args.out / "img"
+    images.mkdir(exist_ok=True)
+    write_plots(results, images)
+    example = by_split["test1"][0]
+    write_overlays(example, args.fcn, args.fcn_depth, args.gcn, images)
+    (args.out / "benchmark.md").write_text(report(results, example.name, args))
+    print(f"wrote {args.out / 'benchmark.md'}")
+    return 0
+
+
+def verdicts(results: dict) -> list[str]:
+    """Per end effector and test set: which method leads on top-1 and by how much, and how the
+    best GCN and the FCN compare, next to the paper's claim."""
+    lines = []
+    for effector, methods in results["methods"].items():
+        for split in SPLITS:
+            top1 = {m: f[split]["top1"]["mean"] for m, f in methods.items()}
+            ranked = sorted(top1, key=lambda m: -np.nan_to_num(top1[m], nan=-1))
+            best, second = ranked[0], ranked[1]
+            gcn = max((m for m in top1 if m.startswith("GCN")), key=lambda m: top1[m], default=None)
+            fcn = next(m for m in top1 if m.startswith("FCN"))
+            text = (
+                f"- **{effector}, {SPLITS[split]}**: {best} leads on top-1 with {top1[best]:.3f}, "
+                f"{100 * (top1[best] - top1[second]):.1f} points ahead of {second}."
+            )
+            if gcn is not None:
+                gap = 100 * (top1[gcn] - top1[fcn])
+                text += (
+                    f" Best GCN vs FCN: {gap:+.1f} points. Paper: {PAPER_CLAIM[(effector, split)]}."
+                )
+            lines.append(text)
+    return lines
+
+
+def report(results: dict, example: str, args: argparse.Namespace) -> str:
+    lines = [
+        "# The paper's benchmark: GCN vs FCN vs the non-learned baseline",
+        "",
+        f"Reproduce: `graspd-eval benchmark --data {args.data} --fcn {args.fcn} --fcn-steps "
+        f"{args.fcn_steps[0]} {args.fcn_steps[1]} --fcn-depth {args.fcn_depth} --gcn "
+        + " ".join(str(c) for c in args.gcn)
+        + f" --runs {args.runs} --points {args.points}` (the FCN runs are reused when their "
+        "folders exist; the GCN cards come from `graspd-export`). Precision as the paper's "
+        "Sec. 3.4: "
+        "top-1 of each scene (each rotation for the gripper), top-1 % = the 99th percentile, "
+        "pooled over the test set; one implementation (training.eval.precision) for pixels and "
+        "points.",
+        "",
+        "## Who wins",
+        "",
+        *verdicts(results),
+        "",
+    ]
+    fcn = {
+        e: next(m for n, m in ms.items() if n.startswith("FCN"))
+        for e, ms in results["methods"].items()
+    }
+    trunks = results["trunks"]
+    lines += [
+        "## How the runs were made, and where they depart from the paper",
+        "",
+        f"- All on this machine ({results['hardware']}, no GPU). FCN: SGD, learning rate "
+        "0.001 constant, momentum 0.99, batch 1 (suction) / 2 (gripper), neutral pixels at "
+        f"zero loss, as the paper; but {fcn['suction']['training']['steps']} suction and "
+        f"{fcn['gripper']['training']['steps']} gripper steps instead of 5000 and 20000.",
+        f"- Trunks: ResNet-{args.fcn_depth} in plain torch (torchvision would need torch "
+        "2.14.1, a 5.5 GB CUDA build, beside the 2.13.0 CPU wheel the GCNs use), initialized "
+        "from scratch (He init): no pretrained weights can be downloaded here, while Zeng et "
+        "al. start from ImageNet. One training step, measured here (batch loading included): "
+        + "; ".join(
+            f"{e} ResNet-18 {t[18]:.2f} s, ResNet-101 {t[101]:.2f} s ({t[101] / t[18]:.1f}x)"
+            for e, t in trunks.items()
+        )
+        + ". The smaller trunk's accuracy was not compared with the large one's at equal steps.",
+        f"- Suction FCN input at {fcn['suction']['training'].get('scale', 0.5):g} of the camera "
+        "resolution (the score map is upsampled to the full image for evaluation, against the "
+        "full-resolution mask).",
+        "- Gripper FCN input: the annotation heightmap (2 mm per pixel, in the bin frame the "
+        "annotation was made in), padded to a square and turned to each of the 16 angles; "
+        "labels are the pixels within each line's length of its centre, the GCN's rule. The "
+        "GCN reads the service's own preprocessing, with the bin localized.",
+        "- The FCN is deterministic: one evaluation run (std 0). The GCN figures are those its "
+        "model card records (graspd-export scoring the ONNX file through onnxruntime, with the "
+        "card's number of samplings); the baseline is scored here.",
+        "",
+    ]
+    for effector, methods in results["methods"].items():
+        lines += [
+            f"## {effector}",
+            "",
+            "| method | unit | Test 1 top-1 | Test 1 top-1 % | Test 2 top-1 | Test 2 top-1 % "
+            "| training steps | training wall time | hardware |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for name, m in methods.items():
+            t = m["training"]
+            cells = [_pm(m[s][key]) for s in SPLITS for key in ("top1", "top1_percent")]
+            train = ["-", "-", "-"] if t is None else [
+                str(t["steps"]), f"{t['wall_time_s'] / 60:.1f} min", t["hardware"]
+            ]  # fmt: skip
+            lines.append(f"| {name} | {m['unit']} | " + " | ".join(cells + train) + " |")
+        lines += [
+            "",
+            f"![precision curves, {effector}, Test 1](img/benchmark-{effector}-test1.png)",
+            f"![precision curves, {effector}, Test 2](img/benchmark-{effector}-test2.png)",
+            "",
+            f"![example, {effector}](img/benchmark-{effector}-example.jpg)",
+            "",
+            f"*Scene {example} (Test 1): FCN probability of a good grasp (left, bright = high) and "
+            f"the GCN's scores on the sampled points (right).*",
+            "",
+        ]
+    return "\n".join(lines)
+
+
+def write_plots(results: dict, folder: Path) -> None:
+    """benchmark-EFFECTOR-SPLIT.png: precision of the best p %, every method (the paper's
+    Figs. 11, 13, 16 and 18)."""
+    for effector, methods in results["methods"].items():
+        for split, title in SPLITS.items():
+            series = {
+                name: (list(TOP_PERCENT), [m[split]["curve"][str(p)]["mean"] for p in TOP_PERCENT])
+                for name, m in methods.items()
+            }
+            chart = line_chart(
+                series,
+                f"{effector}, {title}: precision of the best p %",
+                "best p % of each scene's pixels (FCN) or points (GCN, baseline)",
+                "precision",
+                (760, 480),
+            )
+            Image.fromarray(chart).save(folder / f"benchmark-{effector}-{split}.png")
+
+
+def write_overlays(folder: Path, fcn: Path, depth: int, cards: list[Path], out: Path) -> None:
+    """Side by side on one Test 1 scene: the FCN's score map and the GCN's point scores."""
+    labelled = load_labelled_scene(folder)
+    result = preprocess(labelled.scene, PipelineConfig(num_points=2048))
+    for effector in ("suction", "gripper"):
+        config, model = load_fcn(fcn / f"{effector}-r{depth}")
+        card_path = next((c for c in cards if load_card(c).effector == effector), None)
+        if effector == "suction":
+            view = labelled.scene.views[0]
+            scores, _ = suction_scores(model, folder, config.scale)
+            base = view.color.astype(np.float32)
+        else:
+            grid = labelled.spec.gripper.grid
+            image = Image.open(folder / labelled.spec.gripper.image).convert("RGB")
+            base = np.asarray(image, np.float32)
+            scores = gripper_score_map(model, folder)
+        heat = _heat(base, scores)
+        right = base.copy() * 0.5
+        if card_path is not None:
+            card = load_card(card_path)
+            network = AffordanceModel.from_card(card, card_path.parent)
+            i = result.sample
+            s = network.scores(result.points_bin[i], result.colors[i], result.normals_bin[i])
+            s = s if s.ndim == 1 else s.max(axis=0)
+            if effector == "suction":
+                world = transform_points(result.T_world_bin, result.points_bin[i].astype(float))
+                uv, _ = project(view.K, view.T_world_camera, world)
+            else:
+                uv = grid.to_pixel(result.points_bin[i][:, :2].astype(float))
+            _dots(right, uv, s)
+        Image.fromarray(np.concatenate([heat, right], axis=1).astype(np.uint8)).save(
+            out / f"benchmark-{effector}-example.jpg", quality=88
+        )
+
+
+def _heat(base: np.ndarray, scores: np.ndarray) -> np.ndarray:
+    s = np.clip(scores, 0, 1)[..., None]
+    hot = np.stack([255 * s[..., 0], 255 * s[..., 0] ** 2, 40 * np.ones_like(s[..., 0])], -1)
+    return 0.4 * base + 0.6 * hot
+
+
+def _dots(image: np.ndarray, uv: np.ndarray, scores: np.ndarray) -> None:
+    h, w = image.shape[:2]
+    for (u, v), s in zip(np.rint(uv).astype(int), np.clip(scores, 0, 1), strict=True):
+        if 1 <= u < w - 1 and 1 <= v < h - 1:
+            image[v - 1 : v + 2, u - 1 : u + 2] = [255 * s, 255 * s**2, 40]
+
+
+def _pm(stat: dict) -> str:
+    if stat["mean"] is None or not np.isfinite(stat["mean"]):
+        return "n/a"
+    return f"{stat['mean']:.3f} ± {stat['std']:.3f}"

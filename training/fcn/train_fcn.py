@@ -1,0 +1,202 @@
+"""Training and scoring of the FCN baseline as the paper lists it (Sec. 4.3): SGD, constant
+learning rate 0.001, momentum 0.99, batch 1 (suction) or 2 (gripper), neutral pixels at zero
+loss. Scores are the softmax probability of "good" per pixel, evaluated by the metric code the
+GCN uses (training.eval.precision.Precision) on pixels instead of points."""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+from pydantic import BaseModel, ConfigDict, Field
+from torch.nn import functional as F
+
+from service.grasping.grasp_geometry import GRIPPER_ANGLES
+from training.data.annotation_tools import BAD, GOOD
+from training.eval.precision import Precision, mean_std
+from training.fcn.fcn_inputs import gripper_heightmap, gripper_rotation, suction_image, turn
+from training.fcn.two_stream_fcn import TwoStreamFCN, parameters
+from training.progress import Progress
+
+IGNORE = -100
+
+
+class FcnConfig(BaseModel):
+    """One FCN training run."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    effector: Literal["suction", "gripper"]
+    depth: Literal[18, 50, 101] = Field(18, description="ResNet trunk depth (paper: 101)")
+    steps: int = Field(5000, ge=1, description="paper: 5000 suction, 20000 gripper")
+    lr: float = Field(0.001, gt=0)
+    momentum: float = Field(0.99, ge=0, lt=1)
+    batch: int | None = Field(None, ge=1, description="paper: 1 suction, 2 gripper")
+    scale: float = Field(0.5, gt=0, le=1, description="suction input scale (paper: 1)")
+    seed: int = 0
+    threads: int = Field(0, ge=0)
+
+    @property
+    def batch_size(self) -> int:
+        return self.batch or (1 if self.effector == "suction" else 2)
+
+
+def _targets(labels: torch.Tensor) -> torch.Tensor:
+    """Class indices with neutral ignored."""
+    return torch.where((labels == GOOD) | (labels == BAD), labels, torch.full_like(labels, IGNORE))
+
+
+def _batch(config: FcnConfig, folders: list[Path], rng: np.random.Generator):
+    picks = rng.integers(len(folders), size=config.batch_size)
+    if config.effector == "suction":
+        images = [suction_image(folders[i], config.scale) for i in picks]
+        color = torch.from_numpy(np.stack([s.color for s in images]))
+        depth = torch.from_numpy(np.stack([s.depth for s in images]))
+        labels = torch.stack(
+            [
+                F.interpolate(
+                    torch.from_numpy(s.labels)[None, None].float(),
+                    size=color.shape[-2:],
+                    mode="nearest",
+                )[0, 0].long()
+                for s in images
+            ]
+        )
+        return color, depth, _targets(labels)
+    parts = [
+        gripper_rotation(gripper_heightmap(folders[i]), int(rng.integers(GRIPPER_ANGLES)))
+        for i in picks
+    ]
+    color, height, labels, inside = (torch.stack(x) for x in zip(*parts, strict=True))
+    return color, height, _targets(torch.where(inside, labels, torch.zeros_like(labels)))
+
+
+def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
+    """Train on the labelled scene folders; writes fcn.pt and summary.json to `out`."""
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    model = TwoStreamFCN(config.depth)
+    optimizer = torch.optim.SGD(model.parameters(), lr=config.lr, momentum=config.momentum)
+    model.train()
+    losses = []
+    start = time.perf_counter()
+    progress = Progress(config.steps, f"FCN {config.effector} steps")
+    for _ in range(config.steps):
+        color, depth, target = _batch(config, folders, rng)
+        logits = model(color, depth)
+        if (target != IGNORE).any():
+            loss = F.cross_entropy(logits, target, ignore_index=IGNORE)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            losses.append(float(loss))
+        progress.step()
+    progress.close()
+    out.mkdir(parents=True, exist_ok=True)
+    torch.save(model.state_dict(), out / "fcn.pt")
+    summary = {
+        "config": config.model_dump(),
+        "parameters": parameters(model),
+        "losses": losses,
+        "wall_time_s": time.perf_counter() - start,
+        "hardware": f"{platform.processor() or platform.machine()}, "
+        f"{torch.get_num_threads()} torch threads",
+    }
+    (out / "summary.json").write_text(json.dumps(summary))
+    return summary
+
+
+def load_fcn(out: Path) -> tuple[FcnConfig, TwoStreamFCN]:
+    summary = json.loads((out / "summary.json").read_text())
+    config = FcnConfig.model_validate(summary["config"])
+    model = TwoStreamFCN(config.depth)
+    model.load_state_dict(torch.load(out / "fcn.pt", weights_only=True))
+    return config, model.eval()
+
+
+@torch.no_grad()
+def suction_scores(
+    model: TwoStreamFCN, folder: Path, scale: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W) probability of good at full resolution, and the (H, W) labels."""
+    image = suction_image(folder, scale)
+    logits = model(torch.from_numpy(image.color)[None], torch.from_numpy(image.depth)[None])
+    probs = F.softmax(logits, dim=1)[:, GOOD : GOOD + 1]
+    full = F.interpolate(probs, size=image.labels.shape, mode="bilinear", align_corners=False)
+    return full[0, 0].numpy(), image.labels
+
+
+def _all_rotations(heightmap) -> tuple[torch.Tensor, torch.Tensor]:
+    """The 16 turned colour and (replicated) height images of a heightmap, as a batch."""
+    ks = torch.arange(GRIPPER_ANGLES)
+    color = turn(torch.from_numpy(heightmap.color)[None].expand(GRIPPER_ANGLES, -1, -1, -1), ks)
+    height = turn(
+        torch.from_numpy(heightmap.height)[None, None].expand(GRIPPER_ANGLES, -1, -1, -1), ks
+    ).expand(-1, 3, -1, -1)
+    return color, height
+
+
+@torch.no_grad()
+def gripper_scores(model: TwoStreamFCN, folder: Path) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per rotation: (M,) probabilities of good and (M,) labels of the heightmap's pixels."""
+    heightmap = gripper_heightmap(folder)
+    probs = F.softmax(model(*_all_rotations(heightmap)), dim=1)[:, GOOD]
+    out = []
+    for k in range(GRIPPER_ANGLES):
+        _, _, labels, inside = gripper_rotation(heightmap, k)
+        out.append((probs[k][inside].numpy(), labels[inside].numpy().astype(np.uint8)))
+    return out
+
+
+@torch.no_grad()
+def gripper_score_map(model: TwoStreamFCN, folder: Path) -> np.ndarray:
+    """(rows, cols) best probability of good over the 16 angles on the heightmap itself."""
+    heightmap = gripper_heightmap(folder)
+    probs = F.softmax(model(*_all_rotations(heightmap)), dim=1)[:, GOOD : GOOD + 1]
+    best = turn(probs, torch.arange(GRIPPER_ANGLES), back=True)[:, 0].amax(dim=0).numpy()
+    ys, xs = np.nonzero(heightmap.inside)
+    return best[ys.min() : ys.max() + 1, xs.min() : xs.max() + 1]
+
+
+def evaluate_fcn(out: Path, folders: list[Path]) -> dict:
+    """The paper's figures of a trained FCN on a test split (deterministic: one run)."""
+    config, model = load_fcn(out)
+    precision = Precision()
+    start = time.perf_counter()
+    progress = Progress(len(folders), f"FCN {config.effector} scenes scored")
+    for folder in folders:
+        if config.effector == "suction":
+            scores, labels = suction_scores(model, folder, config.scale)
+            precision.add(scores.ravel(), labels.ravel())
+        else:
+            for scores, labels in gripper_scores(model, folder):
+                precision.add(scores, labels)
+        progress.step()
+    progress.close()
+    figures = mean_std([precision.summary()])
+    figures["seconds"] = time.perf_counter() - start
+    return figures
+
+
+def step_seconds(config: FcnConfig, folders: list[Path], steps: int = 3) -> float:
+    """Median wall time of one training step (batch loading included) of a fresh network."""
+    rng = np.random.default_rng(config.seed)
+    model = TwoStreamFCN(config.depth).train()
+    optimizer = torch.optim.SGD(model.parameters(), lr=config.lr, momentum=config.momentum)
+    times = []
+    for _ in range(steps):
+        start = time.perf_counter()
+        color, depth, target = _batch(config, folders, rng)
+        loss = F.cross_entropy(model(color, depth), target, ignore_index=IGNORE)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))

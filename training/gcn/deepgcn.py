@@ -1,0 +1,204 @@
+"""DeepGCN affordance networks (paper Sec. 3.3 and Figs. 9-10, after Li et al.'s DeepGCN).
+
+Input (B, N, C) point features, output (B, N, 3) logits of good, bad, neutral; the affordance
+is the softmax probability of "good". Two variants, the same layers and weights, different
+graphs:
+
+- "paper": the head's k-NN graph on xyz, then residual blocks that rebuild a dilated k-NN
+  graph in feature space at every layer (dilation 1, 1, 2, ..., L-1; stochastic dilation while
+  training). The N x N feature distances dominate its cost.
+- "fast": one dilated k-NN list from xyz, computed once per cloud and shared by every layer
+  (rotation about z leaves it unchanged, so the 16 gripper rotations share it too), and each
+  EdgeConv evaluated from per-point linear terms and a max over gathered neighbours — the same
+  function as the edge-wise layer on that graph, without a convolution per edge.
+
+Gripper heads: "per-rotation" (the paper: one pass per each of the 16 rotated clouds, 3
+logits per point) or "multi-angle" (one pass over the unrotated cloud, 16 x 3 logits per
+point, one set per gripper angle): 16 times less computation for the same backbone.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from torch import nn
+
+from service.grasping.grasp_geometry import GRIPPER_ANGLES
+
+Variant = Literal["paper", "fast"]
+GripperHead = Literal["per-rotation", "multi-angle"]
+
+
+def sorted_neighbours(x: torch.Tensor, count: int) -> torch.Tensor:
+    """(B, N, count) indices of each point's `count` nearest points (itself first) in the
+    feature space of x (B, N, C)."""
+    distances = torch.cdist(x, x)
+    return distances.topk(min(count, x.shape[1]), dim=-1, largest=False).indices
+
+
+def dilate(
+    neighbours: torch.Tensor, k: int, d: int, stochastic: bool, epsilon: float
+) -> torch.Tensor:
+    """(B, N, k) of a sorted (B, N, >= k*d) list: every d-th; with probability epsilon (when
+    `stochastic`) k picked at random among the k*d nearest instead (DeepGCN's stochastic
+    dilation)."""
+    pool = neighbours[:, :, : k * d]
+    if d > 1 and stochastic and torch.rand(()) < epsilon:
+        pick = torch.randperm(pool.shape[-1], device=pool.device)[:k].sort().values
+        return pool[:, :, pick]
+    return pool[:, :, ::d][:, :, :k]
+
+
+def gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """(B, N, k, C) features x (B, N, C) of the neighbours idx (B, N, k)."""
+    B, N, k = idx.shape
+    flat = idx.reshape(B, N * k, 1).expand(-1, -1, x.shape[-1])
+    return torch.gather(x, 1, flat).reshape(B, N, k, x.shape[-1])
+
+
+class EdgeConv(nn.Module):
+    """h_i = max_j ReLU(BN(W [x_i, x_j - x_i] + b)) over the graph neighbours j of i.
+
+    `fast` evaluates it without a convolution per edge: W [x_i, x_j - x_i] = A_i + B_j with
+    A = (W1 - W2) x + b and B = W2 x; BatchNorm is a per-channel affine map (with training
+    statistics of the edge values, which follow from A and the gathered B), so the max over
+    j moves inside onto B_j — a min where the affine scale is negative — and the ReLU after.
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, fast: bool) -> None:
+        super().__init__()
+        self.linear = nn.Linear(2 * in_channels, out_channels)
+        self.norm = nn.BatchNorm1d(out_channels)
+        self.fast = fast
+
+    def forward(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+        return self._fast(x, idx) if self.fast else self._edges(x, idx)
+
+    def _edges(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+        neighbours = gather(x, idx)
+        centre = x.unsqueeze(2).expand_as(neighbours)
+        edges = self.linear(torch.cat([centre, neighbours - centre], dim=-1))
+        B, N, k, C = edges.shape
+        edges = self.norm(edges.reshape(-1, C)).reshape(B, N, k, C)
+        return torch.relu(edges).max(dim=2).values
+
+    def _fast(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+        c = x.shape[-1]
+        w1, w2 = self.linear.weight[:, :c], self.linear.weight[:, c:]
+        a = x @ (w1 - w2).T + self.linear.bias  # (B, N, C)
+        b = gather(x @ w2.T, idx)  # (B, N, k, C)
+        norm = self.norm
+        if norm.training:
+            mean_b = b.mean(dim=2)
+            mean = a.mean(dim=(0, 1)) + mean_b.mean(dim=(0, 1))
+            square = (a**2).mean(dim=(0, 1)) + 2 * (a * mean_b).mean(dim=(0, 1))
+            square = square + (b**2).mean(dim=(0, 1, 2))
+            var = square - mean**2
+            count = b.shape[0] * b.shape[1] * b.shape[2]
+            with torch.no_grad():
+                m = norm.momentum
+                norm.running_mean.mul_(1 - m).add_(m * mean)
+                norm.running_var.mul_(1 - m).add_(m * var * count / max(count - 1, 1))
+                norm.num_batches_tracked += 1
+        else:
+            mean, var = norm.running_mean, norm.running_var
+        scale = norm.weight / torch.sqrt(var + norm.eps)
+        shift = norm.bias - scale * mean
+        extreme = torch.where(scale >= 0, b.max(dim=2).values, b.min(dim=2).values)
+        return torch.relu(scale * (a + extreme) + shift)
+
+
+class DeepGCN(nn.Module):
+    """Head EdgeConv on xyz, L - 1 residual EdgeConv blocks with growing dilation, fusion to
+    1024 with a global max, and a per-point prediction 512 -> 256 -> dropout -> classes (per
+    angle when `angles` > 1).
+
+    The first prediction layer sees [global feature, local features]; the global feature is
+    the same for every point of a cloud, so its share of that layer is computed once per
+    cloud (the same function, about a third less arithmetic per point)."""
+
+    def __init__(
+        self,
+        in_channels: int,
+        layers: int,
+        variant: Variant = "paper",
+        k: int = 16,
+        channels: int = 64,
+        classes: int = 3,
+        epsilon: float = 0.2,
+        dropout: float = 0.3,
+        angles: int = 1,
+    ) -> None:
+        super().__init__()
+        fast = variant == "fast"
+        self.variant, self.k, self.layers, self.epsilon = variant, k, layers, epsilon
+        self.angles, self.classes = angles, classes
+        self.head = EdgeConv(in_channels, channels, fast)
+        self.blocks = nn.ModuleList(EdgeConv(channels, channels, fast) for _ in range(layers - 1))
+        self.fusion = nn.Sequential(nn.Linear(channels * layers, 1024), _PointNorm(1024), nn.ReLU())
+        self.prediction = nn.Sequential(
+            nn.Linear(1024 + channels * layers, 512),
+            _PointNorm(512),
+            nn.ReLU(),
+            nn.Linear(512, 256),
+            _PointNorm(256),
+            nn.ReLU(),
+            nn.Dropout(dropout),
+            nn.Linear(256, classes * angles),
+        )
+
+    def graph(self, xyz: torch.Tensor) -> torch.Tensor:
+        """The fast variant's shared neighbour list (B, N, k * max dilation) from xyz."""
+        return sorted_neighbours(xyz, self.k * max(self.layers - 1, 1))
+
+    def forward(self, features: torch.Tensor, graph: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, N, C) -> (B, N, classes) logits, or (B, N, angles, classes) when angles > 1.
+        `graph`: a precomputed `graph(xyz)` (fast variant), e.g. shared by rotated copies of
+        one cloud."""
+        xyz = features[..., :3]
+        stochastic = self.training
+        if self.variant == "fast":
+            graph = self.graph(xyz) if graph is None else graph
+            h = self.head(features, dilate(graph, self.k, 1, False, 0.0))
+        else:
+            h = self.head(features, sorted_neighbours(xyz, self.k))
+        outputs = [h]
+        for d, block in enumerate(self.blocks, start=1):
+            if self.variant == "fast":
+                idx = dilate(graph, self.k, d, stochastic, self.epsilon)
+            else:
+                idx = dilate(sorted_neighbours(h, self.k * d), self.k, d, stochastic, self.epsilon)
+            h = block(h, idx) + h
+            outputs.append(h)
+        local = torch.cat(outputs, dim=-1)
+        fused = self.fusion(local).max(dim=1, keepdim=True).values  # (B, 1, 1024)
+        first = self.prediction[0]
+        width = fused.shape[-1]
+        per_cloud = fused @ first.weight[:, :width].T + first.bias  # (B, 1, 512)
+        logits = self.prediction[1:](local @ first.weight[:, width:].T + per_cloud)
+        if self.angles == 1:
+            return logits
+        return logits.reshape(*logits.shape[:2], self.angles, self.classes)
+
+
+class _PointNorm(nn.Module):
+    """BatchNorm over the channels of (B, N, C) point features."""
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.norm = nn.BatchNorm1d(channels)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.norm(x.reshape(-1, x.shape[-1])).reshape(x.shape)
+
+
+def suction_model(variant: Variant = "paper") -> DeepGCN:
+    """The paper's suction network: 14 layers on 9-D features (xyz, rgb, normal)."""
+    return DeepGCN(9, 14, variant)
+
+
+def gripper_model(variant: Variant = "paper", head: GripperHead = "per-rotation") -> DeepGCN:
+    """The paper's gripper network: 7 layers on 6-D features (xyz, rgb), one pass per rotation;
+    or the same backbone with a head predicting all 16 angles from one pass."""
+    return DeepGCN(6, 7, variant, angles=1 if head == "per-rotation" else GRIPPER_ANGLES)

@@ -1,0 +1,1 @@
+"""Simulated bin scenes: the part catalogue, MuJoCo physics, the ray-cast renderer."""

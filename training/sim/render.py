@@ -1,0 +1,511 @@
+"""Headless CPU renderer of bin scenes: open3d ray casting of a bin plus objects from a pinhole
+camera, with structured-light-like depth noise and dropouts, written as scene format v1.
+
+Frames: the bin frame has its origin at the centre of the inner floor, x along the length,
+y along the width, z up; `T_world_bin` places it in the world.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import open3d as o3d
+
+from service.core.geometry import invert, make_transform, project, rotation_z, transform_points
+from service.core.scene import Scene, View, write_scene
+from service.perception.heightmap import HeightmapGrid
+from training.sim.parts import Part, quat_matrix
+
+
+@dataclass(frozen=True)
+class BinGeometry:
+    """A rectangular bin: inner size, wall and floor thickness, all in metres."""
+
+    length_m: float = 0.6
+    width_m: float = 0.4
+    height_m: float = 0.23
+    wall_m: float = 0.015
+    floor_m: float = 0.01
+    color: tuple[float, float, float] = (0.15, 0.3, 0.65)
+
+
+@dataclass(frozen=True)
+class DepthNoise:
+    """Structured-light-like depth errors."""
+
+    sigma_m_at_1m: float = 0.0008
+    """Gaussian depth noise at 1 m; grows with the square of the depth."""
+    dropout: float = 0.01
+    """Fraction of pixels with no reading, at random."""
+    grazing_cos: float = 0.15
+    """Surfaces seen at a grazing angle (|cos| below this) give no reading."""
+    edge_jump_m: float = 0.02
+    """Pixels next to a depth jump larger than this lose their reading half of the time."""
+    highlight_cos: float = 0.995
+    """Shiny surfaces this square to the ray lose most readings (specular highlight)."""
+
+
+NO_NOISE = DepthNoise(
+    sigma_m_at_1m=0.0, dropout=0.0, grazing_cos=0.0, edge_jump_m=np.inf, highlight_cos=np.inf
+)
+
+
+@dataclass
+class Mesh:
+    """A coloured triangle mesh in the world frame."""
+
+    vertices: np.ndarray
+    """(V, 3) float metres."""
+    triangles: np.ndarray
+    """(T, 3) int vertex indices."""
+    color: tuple[float, float, float]
+    texture: float = 0.0
+    """Amplitude of a speckle texture on the albedo (0 = plain)."""
+    metallic: bool = False
+    """Shiny: the sensor loses readings where the surface mirrors its projector."""
+
+
+def merge_meshes(meshes: list[Mesh]) -> Mesh:
+    """One mesh of several (the first one's appearance)."""
+    offsets = np.cumsum([0] + [len(m.vertices) for m in meshes[:-1]])
+    return Mesh(
+        np.concatenate([m.vertices for m in meshes]),
+        np.concatenate([m.triangles + o for m, o in zip(meshes, offsets, strict=True)]),
+        meshes[0].color,
+        meshes[0].texture,
+        meshes[0].metallic,
+    )
+
+
+def box_mesh(
+    size_m: tuple[float, float, float], T_world_box: np.ndarray, color: tuple[float, float, float]
+) -> Mesh:
+    """An axis-aligned box of `size_m`, centred on the origin of its frame."""
+    mesh = o3d.geometry.TriangleMesh.create_box(*size_m)
+    vertices = np.asarray(mesh.vertices) - np.asarray(size_m) / 2
+    return Mesh(transform_points(T_world_box, vertices), np.asarray(mesh.triangles), color)
+
+
+def cylinder_mesh(
+    radius_m: float, height_m: float, T_world_obj: np.ndarray, color: tuple[float, float, float]
+) -> Mesh:
+    """A closed cylinder along its frame's z, centred on its origin."""
+    mesh = o3d.geometry.TriangleMesh.create_cylinder(radius_m, height_m, resolution=32)
+    return Mesh(
+        transform_points(T_world_obj, np.asarray(mesh.vertices)), np.asarray(mesh.triangles), color
+    )
+
+
+def sphere_mesh(
+    radius_m: float, T_world_obj: np.ndarray, color: tuple[float, float, float]
+) -> Mesh:
+    """A sphere centred on its frame's origin."""
+    mesh = o3d.geometry.TriangleMesh.create_sphere(radius_m, resolution=20)
+    return Mesh(
+        transform_points(T_world_obj, np.asarray(mesh.vertices)), np.asarray(mesh.triangles), color
+    )
+
+
+def part_mesh(part: Part, T_world_part: np.ndarray) -> Mesh:
+    """The triangle mesh of a catalogue part placed at `T_world_part`."""
+    pieces = []
+    for p in part.primitives:
+        if p.kind == "box":
+            m = o3d.geometry.TriangleMesh.create_box(*(2 * np.array(p.size)))
+            m.translate(-np.array(p.size))
+        elif p.kind == "cylinder":
+            # facets at most ~4 mm wide, so that curved faces stay smooth at the cup's scale
+            segments = int(np.clip(np.ceil(2 * np.pi * p.size[0] / 0.004), 24, 128))
+            m = o3d.geometry.TriangleMesh.create_cylinder(
+                p.size[0], 2 * p.size[1], resolution=segments
+            )
+        elif p.kind == "sphere":
+            m = o3d.geometry.TriangleMesh.create_sphere(p.size[0], resolution=10)
+        else:
+            m = o3d.geometry.TriangleMesh.create_cylinder(p.size[0], 2 * p.size[1], resolution=16)
+            for z in (-p.size[1], p.size[1]):
+                cap = o3d.geometry.TriangleMesh.create_sphere(p.size[0], resolution=8)
+                m += cap.translate((0.0, 0.0, z))
+        T_part_primitive = make_transform(quat_matrix(p.quat), np.array(p.pos))
+        vertices = transform_points(T_world_part @ T_part_primitive, np.asarray(m.vertices))
+        pieces.append(Mesh(vertices, np.asarray(m.triangles), part.color))
+    merged = merge_meshes(pieces)
+    return Mesh(merged.vertices, merged.triangles, part.color, part.texture, part.metallic)
+
+
+def bin_meshes(geometry: BinGeometry, T_world_bin: np.ndarray) -> list[Mesh]:
+    """Floor and four walls; the rim is the walls' top faces at z = height."""
+    L, W, H, t, f = (
+        geometry.length_m,
+        geometry.width_m,
+        geometry.height_m,
+        geometry.wall_m,
+        geometry.floor_m,
+    )
+    parts = [
+        ((L + 2 * t, W + 2 * t, f), (0.0, 0.0, -f / 2)),
+        ((L + 2 * t, t, H), (0.0, W / 2 + t / 2, H / 2)),
+        ((L + 2 * t, t, H), (0.0, -W / 2 - t / 2, H / 2)),
+        ((t, W, H), (L / 2 + t / 2, 0.0, H / 2)),
+        ((t, W, H), (-L / 2 - t / 2, 0.0, H / 2)),
+    ]
+    return [
+        box_mesh(size, T_world_bin @ make_transform(np.eye(3), np.array(centre)), geometry.color)
+        for size, centre in parts
+    ]
+
+
+def ground_mesh(T_world_bin: np.ndarray, z_m: float, size_m: float = 4.0) -> Mesh:
+    """A large grey slab whose top lies at bin-frame height `z_m`."""
+    T = T_world_bin @ make_transform(np.eye(3), np.array([0.0, 0.0, z_m - 0.005]))
+    return box_mesh((size_m, size_m, 0.01), T, (0.55, 0.55, 0.5))
+
+
+def random_objects(
+    rng: np.random.Generator, geometry: BinGeometry, T_world_bin: np.ndarray, count: int
+) -> list[Mesh]:
+    """Boxes, cylinders and spheres resting on the bin floor at random places and yaws."""
+    meshes = []
+    for _ in range(count):
+        kind = rng.choice(["box", "cylinder", "sphere"])
+        color = tuple(float(c) for c in rng.uniform(0.2, 0.95, 3))
+        yaw = rng.uniform(0, 2 * np.pi)
+        if kind == "box":
+            size = tuple(float(s) for s in rng.uniform([0.04, 0.03, 0.02], [0.16, 0.1, 0.1]))
+            half_extent = max(size[:2]) / 2
+            z = size[2] / 2
+        elif kind == "cylinder":
+            radius, height = rng.uniform(0.015, 0.05), rng.uniform(0.03, 0.12)
+            half_extent, z = radius, height / 2
+        else:
+            radius = rng.uniform(0.02, 0.05)
+            half_extent, z = radius, radius
+        margin = half_extent + 0.01
+        xy = rng.uniform(
+            [-geometry.length_m / 2 + margin, -geometry.width_m / 2 + margin],
+            [geometry.length_m / 2 - margin, geometry.width_m / 2 - margin],
+        )
+        T = T_world_bin @ make_transform(rotation_z(yaw), np.array([xy[0], xy[1], z]))
+        if kind == "box":
+            meshes.append(box_mesh(size, T, color))
+        elif kind == "cylinder":
+            meshes.append(cylinder_mesh(radius, height, T, color))
+        else:
+            meshes.append(sphere_mesh(radius, T, color))
+    return meshes
+
+
+def look_at(camera_m: np.ndarray, target_m: np.ndarray, roll_rad: float) -> np.ndarray:
+    """T_world_camera of a camera at `camera_m` whose optical axis (+z) points at `target_m`,
+    image x (right) rotated by `roll_rad` about that axis."""
+    z = target_m - camera_m
+    z = z / np.linalg.norm(z)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    R = np.stack([x, y, z], axis=1) @ rotation_z(roll_rad)
+    return make_transform(R, camera_m)
+
+
+def random_camera(
+    rng: np.random.Generator,
+    T_world_bin: np.ndarray,
+    geometry: BinGeometry,
+    distance_m: tuple[float, float] = (0.8, 1.5),
+    max_tilt_rad: float = np.pi / 6,
+) -> np.ndarray:
+    """T_world_camera looking into the bin from above: tilted up to `max_tilt_rad` from the
+    bin's vertical, `distance_m` from a point near the middle of the opening."""
+    tilt = max_tilt_rad * np.sqrt(rng.uniform())
+    azimuth = rng.uniform(0, 2 * np.pi)
+    direction = np.array(
+        [np.sin(tilt) * np.cos(azimuth), np.sin(tilt) * np.sin(azimuth), np.cos(tilt)]
+    )
+    target_bin = np.array(
+        [
+            rng.uniform(-0.03, 0.03),
+            rng.uniform(-0.03, 0.03),
+            geometry.height_m * rng.uniform(0.2, 0.6),
+        ]
+    )
+    camera_bin = target_bin + rng.uniform(*distance_m) * direction
+    T_bin_camera = look_at(camera_bin, target_bin, rng.uniform(0, 2 * np.pi))
+    return T_world_bin @ T_bin_camera
+
+
+def bin_in_view(
+    K: np.ndarray,
+    T_world_camera: np.ndarray,
+    T_world_bin: np.ndarray,
+    geometry: BinGeometry,
+    image_size: tuple[int, int],
+    margin_px: float = 10.0,
+) -> bool:
+    """Whether the camera sees the whole rim, its outer corners `margin_px` inside the image."""
+    L, W, H, t = geometry.length_m, geometry.width_m, geometry.height_m, geometry.wall_m
+    corners = np.array(
+        [[sx * (L / 2 + t), sy * (W / 2 + t), H] for sx in (-1, 1) for sy in (-1, 1)]
+    )
+    uv, z = project(K, T_world_camera, transform_points(T_world_bin, corners))
+    if (z <= 0).any():
+        return False
+    u, v = uv[:, 0], uv[:, 1]
+    width, height = image_size
+    return bool(
+        (u >= margin_px).all()
+        and (u <= width - 1 - margin_px).all()
+        and (v >= margin_px).all()
+        and (v <= height - 1 - margin_px).all()
+    )
+
+
+def photoneo_like_intrinsics(width: int = 640, height: int = 480) -> np.ndarray:
+    """K with about a 56 x 43 degree field of view, like a PhoXi M at its working distance."""
+    f = 0.94 * width
+    return np.array([[f, 0.0, (width - 1) / 2], [0.0, f, (height - 1) / 2], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True)
+class RayHits:
+    """What each pixel's ray hit, noise-free."""
+
+    depth_m: np.ndarray
+    """(H, W) camera z of the hit; inf where nothing was hit."""
+    mesh_ids: np.ndarray
+    """(H, W) int index into the meshes; len(meshes) where nothing was hit."""
+    triangle_ids: np.ndarray
+    """(H, W) int triangle index within that mesh."""
+    normals_world: np.ndarray
+    """(H, W, 3) unit normals of the hit triangles."""
+    rays_world: np.ndarray
+    """(H, W, 3) unit ray directions."""
+    points_world: np.ndarray
+    """(H, W, 3) hit points (inf where nothing was hit)."""
+
+    @property
+    def valid(self) -> np.ndarray:
+        return np.isfinite(self.depth_m)
+
+
+def raycasting_scene(meshes: list[Mesh]) -> o3d.t.geometry.RaycastingScene:
+    scene = o3d.t.geometry.RaycastingScene()
+    for mesh in meshes:
+        scene.add_triangles(
+            o3d.core.Tensor(mesh.vertices.astype(np.float32)),
+            o3d.core.Tensor(mesh.triangles.astype(np.uint32)),
+        )
+    return scene
+
+
+def cast_pinhole(
+    meshes: list[Mesh],
+    K: np.ndarray,
+    T_world_camera: np.ndarray,
+    width: int,
+    height: int,
+    threads: int = 0,
+) -> RayHits:
+    """Ray-cast a pinhole camera (`threads` 0 = all cores)."""
+    rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
+        o3d.core.Tensor(K), o3d.core.Tensor(invert(T_world_camera)), width, height
+    )
+    hit = raycasting_scene(meshes).cast_rays(rays, nthreads=threads)
+    depth = hit["t_hit"].numpy().astype(np.float64)  # ray directions have unit camera z
+    rays = rays.numpy().astype(np.float64)
+    valid = np.isfinite(depth)
+    directions = rays[:, :, 3:]
+    points = rays[:, :, :3] + directions * np.where(valid, depth, np.inf)[:, :, None]
+    return RayHits(
+        depth_m=depth,
+        mesh_ids=np.where(valid, hit["geometry_ids"].numpy().astype(np.int64), len(meshes)),
+        triangle_ids=hit["primitive_ids"].numpy().astype(np.int64),
+        normals_world=hit["primitive_normals"].numpy().astype(np.float64),
+        rays_world=directions / np.linalg.norm(directions, axis=2, keepdims=True),
+        points_world=points,
+    )
+
+
+def cast_down(
+    meshes: list[Mesh], T_world_bin: np.ndarray, grid: HeightmapGrid, top_m: float, threads: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Orthographic top view in the bin frame: (rows, cols) height in metres (-inf where
+    nothing was hit) and mesh index (len(meshes) where nothing was hit) at each pixel of
+    `grid`, rays going down the bin's z from `top_m`."""
+    xy = grid.centres()
+    origins = np.concatenate([xy, np.full((*xy.shape[:2], 1), top_m)], axis=2)
+    origins = transform_points(T_world_bin, origins.reshape(-1, 3)).reshape(origins.shape)
+    down = np.broadcast_to(-T_world_bin[:3, 2], origins.shape)
+    rays = o3d.core.Tensor(np.concatenate([origins, down], axis=2).astype(np.float32))
+    hit = raycasting_scene(meshes).cast_rays(rays, nthreads=threads)
+    t = hit["t_hit"].numpy().astype(np.float64)
+    valid = np.isfinite(t)
+    ids = np.where(valid, hit["geometry_ids"].numpy().astype(np.int64), len(meshes))
+    return np.where(valid, top_m - t, -np.inf), ids
+
+
+class SurfaceProbe:
+    """Rays against the true surfaces, in the bin frame: where a closing finger first
+    touches, and which way the surface faces there."""
+
+    def __init__(self, meshes: list[Mesh], T_world_bin: np.ndarray, threads: int = 0) -> None:
+        self.scene = raycasting_scene(meshes)
+        self.count = len(meshes)
+        self.T_world_bin = T_world_bin
+        self.threads = threads
+
+    def first_hit(
+        self, origins_bin: np.ndarray, directions_bin: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(N,) distance (inf: no hit), (N, 3) unit surface normal in the bin frame and (N,)
+        index of the mesh hit (len(meshes) where none)."""
+        R, t = self.T_world_bin[:3, :3], self.T_world_bin[:3, 3]
+        rays = np.concatenate([origins_bin @ R.T + t, directions_bin @ R.T], axis=1)
+        hit = self.scene.cast_rays(o3d.core.Tensor(rays.astype(np.float32)), nthreads=self.threads)
+        normals = hit["primitive_normals"].numpy().astype(np.float64) @ R
+        t = hit["t_hit"].numpy().astype(np.float64)
+        ids = np.where(np.isfinite(t), hit["geometry_ids"].numpy().astype(np.int64), self.count)
+        return t, normals, ids
+
+
+def _speckle(points: np.ndarray, scale_m: float = 0.003) -> np.ndarray:
+    """Deterministic solid noise in [-0.5, 0.5] from 3D positions (a texture that stays put)."""
+    cells = np.floor(np.where(np.isfinite(points), points, 0.0) / scale_m)
+    value = np.sin(cells @ np.array([12.9898, 78.233, 37.719])) * 43758.5453
+    return value - np.floor(value) - 0.5
+
+
+def render_view(
+    meshes: list[Mesh],
+    K: np.ndarray,
+    T_world_camera: np.ndarray,
+    width: int,
+    height: int,
+    noise: DepthNoise = NO_NOISE,
+    rng: np.random.Generator | None = None,
+    threads: int = 0,
+) -> View:
+    """Ray-cast one RGB-D view: shaded colour (headlight plus ambient) and noisy depth."""
+    return sensor_view(
+        cast_pinhole(meshes, K, T_world_camera, width, height, threads),
+        meshes,
+        K,
+        T_world_camera,
+        noise,
+        rng,
+    )
+
+
+def sensor_view(
+    hits: RayHits,
+    meshes: list[Mesh],
+    K: np.ndarray,
+    T_world_camera: np.ndarray,
+    noise: DepthNoise = NO_NOISE,
+    rng: np.random.Generator | None = None,
+) -> View:
+    """What the sensor makes of the hits: shaded, textured colour and noisy depth with
+    dropouts (random, grazing, at depth jumps, in the highlights of shiny parts)."""
+    rng = rng or np.random.default_rng(0)
+    valid, ids = hits.valid, hits.mesh_ids
+    height, width = valid.shape
+    cos = np.abs(np.einsum("hwc,hwc->hw", hits.normals_world, hits.rays_world))
+    albedo = np.array([m.color for m in meshes] + [(0.0, 0.0, 0.0)])[ids]
+    texture = np.array([m.texture for m in meshes] + [0.0])[ids]
+    metallic = np.array([m.metallic for m in meshes] + [False])[ids]
+    albedo = albedo * (1.0 + 2.0 * texture * _speckle(hits.points_world))[:, :, None]
+    shade = 0.3 + 0.7 * cos + np.where(metallic, 0.5 * cos**40, 0.0)
+    color = albedo * shade[:, :, None] + rng.normal(0, 0.01, (height, width, 3))
+    color = np.clip(np.where(valid[:, :, None], color, 0.05) * 255, 0, 255).astype(np.uint8)
+
+    depth = np.where(valid, hits.depth_m, 0.0)
+    depth = depth + rng.normal(0.0, 1.0, depth.shape) * noise.sigma_m_at_1m * depth**2
+    drop = ~valid | (rng.uniform(size=depth.shape) < noise.dropout) | (cos < noise.grazing_cos)
+    if metallic.any():
+        drop |= metallic & (cos > noise.highlight_cos) & (rng.uniform(size=depth.shape) < 0.7)
+    jump = np.zeros_like(valid)
+    jump[:, 1:] |= np.abs(np.diff(depth, axis=1)) > noise.edge_jump_m
+    jump[1:, :] |= np.abs(np.diff(depth, axis=0)) > noise.edge_jump_m
+    drop |= jump & (rng.uniform(size=depth.shape) < 0.5)
+    depth = np.where(drop, 0.0, depth).astype(np.float32)
+    return View(color=color, depth_m=depth, K=K, T_world_camera=T_world_camera)
+
+
+@dataclass
+class RenderedScene:
+    """A rendered scene and what the renderer knows about it."""
+
+    scene: Scene
+    T_world_bin: np.ndarray
+    geometry: BinGeometry
+    meshes: list[Mesh] = field(repr=False)
+
+
+def render_bin_scene(
+    seed: int,
+    geometry: BinGeometry | None = None,
+    num_objects: int = 8,
+    num_views: int = 1,
+    noise: DepthNoise | None = None,
+    image_size: tuple[int, int] = (640, 480),
+    with_bin: bool = True,
+    world_is_camera: bool = False,
+) -> RenderedScene:
+    """A random bin scene (bin on the ground, objects on its floor) seen by `num_views` random
+    cameras. `world_is_camera` expresses everything in the first camera's frame and writes no
+    extrinsics for a single view; `with_bin=False` leaves only the objects on the ground."""
+    rng = np.random.default_rng(seed)
+    geometry = geometry or BinGeometry()
+    noise = DepthNoise() if noise is None else noise
+    yaw = rng.uniform(0, 2 * np.pi)
+    T_world_bin = make_transform(rotation_z(yaw), rng.uniform([-0.2, -0.2, 0.0], [0.2, 0.2, 0.1]))
+    cameras = [random_camera(rng, T_world_bin, geometry) for _ in range(num_views)]
+    if world_is_camera:
+        T_camera0_world = invert(cameras[0])
+        T_world_bin = T_camera0_world @ T_world_bin
+        cameras = [T_camera0_world @ T for T in cameras]
+    meshes = [ground_mesh(T_world_bin, -geometry.floor_m)]
+    if with_bin:
+        meshes += bin_meshes(geometry, T_world_bin)
+    meshes += random_objects(rng, geometry, T_world_bin, num_objects)
+    width, height = image_size
+    K = photoneo_like_intrinsics(width, height)
+    views = [render_view(meshes, K, T, width, height, noise, rng) for T in cameras]
+    scene = Scene(views=views, bin_size_m=(geometry.length_m, geometry.width_m, geometry.height_m))
+    return RenderedScene(scene=scene, T_world_bin=T_world_bin, geometry=geometry, meshes=meshes)
+
+
+def write_rendered(rendered: RenderedScene, folder: str | Path, with_size: bool = True) -> Path:
+    """Write as a scene folder; the true pose goes under `reference.T_world_bin` (not an input)."""
+    scene = rendered.scene
+    if not with_size:
+        scene = Scene(views=scene.views, source=scene.source)
+    reference = {
+        "T_world_bin": rendered.T_world_bin.tolist(),
+        "bin_size_m": [
+            rendered.geometry.length_m,
+            rendered.geometry.width_m,
+            rendered.geometry.height_m,
+        ],
+        "note": "rendered by training.sim.render; reference is ground truth, not an input",
+    }
+    return write_scene(folder, scene, {"reference": reference})
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Write one rendered bin scene folder."""
+    parser = argparse.ArgumentParser(description="Render a random bin scene as a scene folder.")
+    parser.add_argument("--out", required=True, type=Path, help="scene folder to write")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--objects", type=int, default=8, help="objects in the bin (default 8)")
+    parser.add_argument("--views", type=int, default=1, help="cameras (default 1)")
+    args = parser.parse_args(argv)
+    rendered = render_bin_scene(args.seed, num_objects=args.objects, num_views=args.views)
+    print(write_rendered(rendered, args.out))
+
+
+if __name__ == "__main__":
+    main()
