@@ -19,8 +19,8 @@ from service.core.errors import BinNotFoundError
 from service.core.geometry import rotation_angle_rad
 from service.perception.pipeline import preprocess
 from training.data.annotation_tools import BAD, GOOD
+from training.data.dataset import scene_folders
 from training.data.labelled_scene import load_labelled_scene, point_labels
-from training.data.stats import scene_folders
 
 
 def main() -> None:

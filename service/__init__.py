@@ -1,3 +1,6 @@
-"""graspd service: scene I/O, bin localization, preprocessing and (later) grasp inference."""
+"""graspd: RGB-D scenes of a bin in, ranked 6-DoF suction and two-finger grasps out.
 
-__version__ = "0.1.0"
+Layers, each importing only those before it: core (scene format, geometry, settings, errors),
+perception (bin localization and preprocessing), grasping (networks, baseline, grasp poses),
+api (wire messages), serve (HTTP and gRPC); client and cli at the edges (docs/architecture.md).
+"""

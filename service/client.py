@@ -1,5 +1,7 @@
 """A small client for integrators: send a scene folder to a graspd server over HTTP or gRPC
-and get the validated `DetectResponse` back.
+and get the validated `DetectResponse` back; a refusal raises ClientError with the same error
+kind (service.core.errors.ErrorKind) over either transport. Imports neither open3d nor
+onnxruntime.
 
     from service.client import GraspdClient
     client = GraspdClient("http://127.0.0.1:8080")        # or "grpc://127.0.0.1:50051"
@@ -15,16 +17,18 @@ import urllib.request
 from pathlib import Path
 from urllib.parse import urlparse
 
+from service.api.headers import API_KEY_HEADER, API_KEY_METADATA, ERROR_KIND_METADATA
 from service.api.schemas import DetectOptions, DetectRequest, DetectResponse, ErrorResponse
-from service.core.errors import GraspdError
+from service.core.errors import ErrorKind, GraspdError, grpc_failure_kind
 from service.core.scene import SCENE_FILE, parse_scene_spec
 
 
 class ClientError(GraspdError):
-    """The server refused a request (or could not be reached): its error kind and message."""
+    """The server refused a request, or could not be reached: the error's kind and message, and
+    the transport's own status (HTTP status, or gRPC status code name) where there was one."""
 
-    def __init__(self, kind: str, message: str, status: int | str | None = None) -> None:
-        super().__init__(f"{kind}: {message}")
+    def __init__(self, kind: ErrorKind, message: str, status: int | str | None = None) -> None:
+        super().__init__(f"{kind.value}: {message}")
         self.kind, self.message, self.status = kind, message, status
 
 
@@ -85,7 +89,7 @@ class GraspdClient:
     def _detect_http(self, request: DetectRequest) -> DetectResponse:
         headers = {"Content-Type": "application/json"}
         if self.api_key:
-            headers["X-API-Key"] = self.api_key
+            headers[API_KEY_HEADER] = self.api_key
         http_request = urllib.request.Request(
             f"{self.url}/v1/detect",
             data=request.model_dump_json(exclude_none=True).encode(),
@@ -100,10 +104,11 @@ class GraspdClient:
             try:
                 error = ErrorResponse.model_validate_json(body).error
             except ValueError:
-                raise ClientError("http", f"{exc.code} {body[:200]!r}", exc.code) from exc
+                text = f"{self.url} answered {exc.code}, not as a graspd server: {body[:200]!r}"
+                raise ClientError(ErrorKind.UNREACHABLE, text, exc.code) from exc
             raise ClientError(error.kind, error.message, exc.code) from exc
         except urllib.error.URLError as exc:
-            raise ClientError("unreachable", f"{self.url}: {exc.reason}") from exc
+            raise ClientError(ErrorKind.UNREACHABLE, f"{self.url}: {exc.reason}") from exc
 
     def _detect_grpc(self, request: DetectRequest) -> DetectResponse:
         import grpc
@@ -111,7 +116,7 @@ class GraspdClient:
         from service.api.pb.graspd.v1 import graspd_pb2
         from service.api.proto_convert import from_proto, to_proto
 
-        metadata = [("x-api-key", self.api_key)] if self.api_key else None
+        metadata = [(API_KEY_METADATA, self.api_key)] if self.api_key else None
         try:
             reply = self._stub.Detect(
                 to_proto(request, graspd_pb2.DetectRequest),
@@ -119,7 +124,10 @@ class GraspdClient:
                 metadata=metadata,
             )
         except grpc.RpcError as exc:
-            raise ClientError(exc.code().name, exc.details() or "", exc.code().name) from exc
+            code, details = exc.code().name, exc.details() or ""
+            sent = dict(exc.trailing_metadata() or ()).get(ERROR_KIND_METADATA)
+            kind = grpc_failure_kind(code, details, sent)
+            raise ClientError(kind, details.removeprefix(f"{kind.value}: "), code) from exc
         return from_proto(reply, DetectResponse)
 
     def close(self) -> None:

@@ -98,7 +98,10 @@ def test_options_from_the_environment_and_their_errors(monkeypatch):
     )
     monkeypatch.setenv("GRASPD_NUM_POINTS", "many")
     run = graspd("preprocess")
-    assert run.returncode != 0 and "GRASPD_NUM_POINTS='many' is not a valid int" in run.stderr
+    assert (
+        run.returncode == 2
+        and "GRASPD_NUM_POINTS='many': Input should be a valid integer" in run.stderr
+    )
     monkeypatch.delenv("GRASPD_NUM_POINTS")
     run = graspd("preprocess", "--min-fit-quality", "2")
     assert run.returncode == 2 and "invalid option" in run.stderr and "Traceback" not in run.stderr

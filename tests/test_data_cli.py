@@ -88,6 +88,7 @@ def test_eval_writes_the_papers_figures_for_the_baseline(tmp_path, tiny_dataset)
             sys.executable,
             "-m",
             "training.cli.graspd_eval",
+            "precision",
             "--data",
             str(data),
             "--splits",
@@ -115,7 +116,7 @@ def test_eval_writes_the_papers_figures_for_the_baseline(tmp_path, tiny_dataset)
     assert Image.open(out / "precision-gripper.png").size == (640, 420)
     assert list((data / "cache").glob("*.npz"))
     missing = subprocess.run(
-        [sys.executable, "-m", "training.cli.graspd_eval", "--data", str(tmp_path)],
+        [sys.executable, "-m", "training.cli.graspd_eval", "precision", "--data", str(tmp_path)],
         capture_output=True,
         text=True,
         cwd=ROOT,

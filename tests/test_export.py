@@ -86,14 +86,15 @@ def test_onnx_ranks_a_real_scene_as_torch_does(tmp_path, real_cloud, variant, ef
     onnxruntime and torch. The paper variant may flip near-tied feature-space neighbours,
     which spread through its dynamic layers: measured 0.55 of them shared for the 14-layer
     suction net, 0.9-1.0 per rotation for the 7-layer gripper (fast: 1.0); chance is 0.01."""
-    from service.grasping.inference import AffordanceModel, network_input
+    from service.grasping.inference import AffordanceModel, default_features, network_input
     from training.gcn.deepgcn import gripper_model, suction_model
 
     torch.manual_seed(0)
     model = (suction_model if effector == "suction" else gripper_model)(variant).eval()
     path = export(model, effector, tmp_path / "m.onnx")
     got = AffordanceModel(path, effector, "per-rotation").scores(*real_cloud)
-    x = torch.from_numpy(network_input(effector, "per-rotation", *real_cloud))
+    features = default_features(effector)
+    x = torch.from_numpy(network_input(effector, "per-rotation", features, *real_cloud))
     with torch.no_grad():
         expected = Affordance(model, share_graph=effector == "gripper")(x).numpy()
     expected = expected[0] if effector == "suction" else expected

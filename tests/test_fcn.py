@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from service.grasping.grasp_geometry import GRIPPER_ANGLES, closing_direction
+from service.grasping.gripper_angles import GRIPPER_ANGLES, closing_direction
 from service.perception.heightmap import HeightmapGrid, heightmap
 from training.data.annotation_tools import GOOD, PixelLine
-from training.data.stats import folders_by_split
+from training.data.dataset import folders_by_split
 from training.eval.precision import Precision, mean_std
 from training.fcn.fcn_inputs import gripper_heightmap, line_labels, turn
 from training.fcn.train_fcn import FcnConfig, evaluate_fcn, load_fcn, suction_scores, train_fcn

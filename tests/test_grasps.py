@@ -6,17 +6,16 @@ import numpy as np
 import pytest
 
 from service.core.config import SuctionCup, TwoFingerGripper
+from service.core.geometry import quaternion_xyzw, rotation_from_quaternion
 from service.grasping.grasp_geometry import (
-    closing_direction,
     gripper_clear_of_walls,
     gripper_opening,
     gripper_rotation,
-    quaternion_xyzw,
-    rotation_from_quaternion,
     spread_out,
     suction_clear_of_walls,
     suction_rotations,
 )
+from service.grasping.gripper_angles import closing_direction
 from service.perception.heightmap import HeightmapGrid
 
 BIN = (0.6, 0.4, 0.2)

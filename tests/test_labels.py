@@ -5,7 +5,7 @@ import pytest
 
 from service.core.geometry import make_transform
 from service.core.scene import View
-from service.grasping.grasp_geometry import (
+from service.grasping.gripper_angles import (
     GRIPPER_ANGLES,
     angle_index,
     closing_direction,

@@ -54,7 +54,7 @@ def test_sampling_is_seeded_and_says_when_it_repeats():
 
 @pytest.fixture(scope="module")
 def sample_result():
-    return preprocess(load_scene(sample_scene_dir()))
+    return preprocess(load_scene(sample_scene_dir()), PipelineConfig(num_points=8192))
 
 
 def test_preprocess_sample_scene(sample_result):
@@ -80,8 +80,12 @@ def test_preprocess_sample_scene(sample_result):
 
 
 def test_features(sample_result):
+    from service.grasping.inference import GRIPPER_FEATURES, SUCTION_FEATURES, point_features
+
     r = sample_result
-    suction, gripper = r.suction_features(), r.gripper_features()
+    cloud = r.points_bin[r.sample], r.colors[r.sample], r.normals_bin[r.sample]
+    suction = point_features(*cloud, SUCTION_FEATURES)
+    gripper = point_features(*cloud, GRIPPER_FEATURES)
     assert suction.shape == (8192, 9) and gripper.shape == (8192, 6)
     assert suction.dtype == np.float32
     np.testing.assert_array_equal(suction[:, :6], gripper)

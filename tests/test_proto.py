@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import enum
 import subprocess
 import sys
 import types
@@ -44,6 +45,8 @@ def _strip(annotation):
 def _scalar_kind(annotation) -> type:
     if typing.get_origin(annotation) is typing.Literal:
         return type(typing.get_args(annotation)[0])
+    if isinstance(annotation, type) and issubclass(annotation, enum.Enum):
+        return type(next(iter(annotation)).value)
     return annotation
 
 

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 
-from service.core.config import PipelineConfig
+from service.core.config import PreprocessConfig
 from service.core.geometry import invert, transform_points
 from service.core.scene import load_scene
 from service.perception.pipeline import crop_to_bin, depth_to_points, preprocess
@@ -30,7 +30,7 @@ def test_arc_twocam_views_load_fuse_and_localize(realdata):
     for view in scene.views:
         points, _ = depth_to_points(view, 4.0)
         inside = crop_to_bin(
-            transform_points(invert(T), points), result.bin_size_m, PipelineConfig()
+            transform_points(invert(T), points), result.bin_size_m, PreprocessConfig()
         )
         assert inside.mean() > 0.25, inside.mean()
     assert result.bin_fit.measured == (False, False, True)

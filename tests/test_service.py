@@ -254,7 +254,7 @@ def test_full_queue_answers_busy(sample_scene, start_servers):
 
     with ThreadPoolExecutor(4) as pool:
         codes = set(pool.map(one_grpc, range(4)))
-    assert codes == {"OK", "RESOURCE_EXHAUSTED"}, codes
+    assert codes == {"OK", "busy"}, codes
 
 
 # --- health, models, metrics, OpenAPI, reflection ------------------------------------------------
@@ -313,7 +313,7 @@ def test_api_key_is_required_when_set(sample_scene, start_servers):
     assert httpx.get(f"{http_url(servers)}/v1/models").status_code == 401
     with pytest.raises(ClientError) as refused:
         GraspdClient(grpc_url(servers)).detect(request)
-    assert refused.value.kind == "UNAUTHENTICATED"
+    assert refused.value.kind == "unauthenticated"
     assert GraspdClient(grpc_url(servers), api_key="s3cret").detect(request).grasps
 
 
@@ -356,7 +356,7 @@ def test_deadlines_are_honoured(server, sample_scene):
     assert_error(post(server, request, **{"X-Timeout-Ms": "soon"}), 422, "invalid_request")
     with pytest.raises(ClientError) as late:
         GraspdClient(grpc_url(server), timeout_s=0.05).detect(request)
-    assert late.value.kind == "DEADLINE_EXCEEDED"
+    assert late.value.kind == "deadline_exceeded"
 
 
 # --- bad input: every class, both interfaces -----------------------------------------------------
@@ -554,5 +554,5 @@ def test_oversize_payload(sample_scene, start_servers):
     assert_error(post(servers, request), 413, "payload_too_large", "limit")
     with pytest.raises(ClientError) as refused:
         GraspdClient(grpc_url(servers)).detect(request)
-    assert refused.value.kind == "RESOURCE_EXHAUSTED"
+    assert refused.value.kind == "payload_too_large"
     assert httpx.get(f"{http_url(servers)}/healthz").status_code == 200

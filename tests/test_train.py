@@ -40,6 +40,7 @@ def test_train_checkpoints_resumes_and_evaluates(tmp_path, tiny_dataset, effecto
 
     out = tmp_path / "eval"
     args = [
+        "precision",
         "--data",
         str(tiny_dataset),
         "--method",
@@ -71,7 +72,7 @@ def test_multi_angle_labels_follow_the_turned_cloud(tiny_dataset):
 
     from service.core.config import PipelineConfig
     from training.data.cache import cached_scenes
-    from training.data.stats import scene_folders
+    from training.data.dataset import scene_folders
     from training.gcn.train_gcn import training_batch
 
     folders = [f for f, split in scene_folders(tiny_dataset) if split == "train"]

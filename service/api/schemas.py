@@ -15,12 +15,20 @@ from pydantic import (
     field_validator,
 )
 
+from service.core.errors import ErrorKind
+
 Base64 = Annotated[
     bytes,
     PlainSerializer(lambda b: base64.b64encode(b).decode("ascii"), when_used="json"),
     WithJsonSchema({"type": "string", "format": "byte"}),
 ]
 """Raw bytes in Python; standard base64 in JSON (URL-safe accepted on input)."""
+
+DEFAULT_TOP_K = 5
+"""Grasps returned per end effector when a request does not say."""
+DEFAULT_MIN_DISTANCE_M = 0.02
+"""Least distance between two returned grasps of one end effector when a request does not say:
+a cup's diameter, so the robot gets distinct picks rather than one spot five times."""
 
 EndEffector = Literal["suction", "gripper"]
 Frame = Literal["bin", "camera", "world"]
@@ -81,13 +89,16 @@ class DetectOptions(_Message):
     end_effectors: list[EndEffector] = Field(
         default_factory=list, max_length=2, description="suction, gripper; empty: both"
     )
-    top_k: int | None = Field(default=None, ge=1, le=100, description="grasps per end effector (5)")
+    top_k: int | None = Field(
+        default=None, ge=1, le=100, description=f"grasps per end effector ({DEFAULT_TOP_K})"
+    )
     min_distance_m: float | None = Field(
         default=None,
         ge=0,
         le=1,
         allow_inf_nan=False,
-        description="least distance between two returned grasps of one end effector (0.02 m)",
+        description="least distance between two returned grasps of one end effector "
+        f"({DEFAULT_MIN_DISTANCE_M} m)",
     )
     frames: list[Frame] = Field(
         default_factory=list, max_length=3, description="bin, camera, world; empty: all three"
@@ -166,19 +177,10 @@ class DetectResponse(_Message):
     picture_png: Base64 | None = Field(default=None, description="PNG, base64 in JSON")
 
 
-ErrorKind = Literal[
-    "invalid_scene",
-    "invalid_request",
-    "bin_not_found",
-    "busy",
-    "deadline_exceeded",
-    "unauthenticated",
-    "payload_too_large",
-    "internal",
-]
-
-
 class Error(_Message):
+    """What went wrong: its kind (service.core.errors.ErrorKind) and a message naming the file,
+    the field and the value."""
+
     kind: ErrorKind
     message: str
 

@@ -1,4 +1,7 @@
-"""`graspd` command line: one program, one subcommand per job."""
+"""`graspd` command line: one program, one subcommand per job (serve, detect, preprocess).
+
+Exit statuses come from the error kinds (service.core.errors): 0 ok, 2 the scene, request or an
+option refused, 3 bin not found, 4 the server busy, unreachable or failing."""
 
 from __future__ import annotations
 
@@ -8,33 +11,41 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from pydantic import ValidationError
+from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from service.api.schemas import DEFAULT_MIN_DISTANCE_M, DEFAULT_TOP_K
+from service.cli.options import OptionError, add_settings_flags, settings_from_flags
 from service.core.config import LocalizationConfig, PipelineConfig
-from service.core.errors import BinNotFoundError, GraspdError, SceneError, describe_validation_error
+from service.core.errors import EXIT_REFUSED, BinNotFoundError, GraspdError
+from service.serve.settings import ServerSettings
 
 if TYPE_CHECKING:
+    from service.perception.pipeline import PreprocessResult
     from service.perception.preprocess_report import PreprocessReport
 
-EXIT_USAGE = 2
-EXIT_BAD_SCENE = 2
-EXIT_BIN_NOT_FOUND = 3
-EXIT_SERVER = 4
 
+class PreprocessOptions(BaseSettings):
+    """The pipeline settings `graspd preprocess` takes as flags and GRASPD_* variables; each
+    field is the pipeline's own (service.core.config), so its default and meaning are too."""
 
-def _env(name: str, default, cast):
-    """A flag's default: environment variable `name` when set, else `default`."""
-    raw = os.environ.get(name)
-    if raw is None:
-        return default
-    try:
-        return cast(raw)
-    except ValueError:
-        raise SystemExit(f"error: {name}={raw!r} is not a valid {cast.__name__}") from None
+    model_config = SettingsConfigDict(env_prefix="GRASPD_", extra="forbid", frozen=True)
+
+    seed: int = PipelineConfig.model_fields["seed"]
+    num_points: int = PipelineConfig.model_fields["num_points"]
+    min_fit_quality: float = LocalizationConfig.model_fields["min_fit_quality"]
+    rim_width: float = LocalizationConfig.model_fields["rim_width_m"]
+
+    def pipeline(self) -> PipelineConfig:
+        return PipelineConfig(
+            seed=self.seed,
+            num_points=self.num_points,
+            localization=LocalizationConfig(
+                min_fit_quality=self.min_fit_quality, rim_width_m=self.rim_width
+            ),
+        )
 
 
 def _preprocess_parser(sub: argparse._SubParsersAction) -> None:
-    defaults = PipelineConfig()
     p = sub.add_parser(
         "preprocess",
         help="localize the bin and turn a scene into the bin-frame cloud the models read",
@@ -46,7 +57,6 @@ def _preprocess_parser(sub: argparse._SubParsersAction) -> None:
             "invalid option, 3 bin not found. Every option can also be set by the "
             "environment variable named in its help; a flag wins over the variable."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument(
         "scene",
@@ -62,35 +72,7 @@ def _preprocess_parser(sub: argparse._SubParsersAction) -> None:
         type=Path,
         help="write a PNG of the first camera's colour image with the fitted bin drawn",
     )
-    loc = defaults.localization
-    for flag, env, cast, default, text in (
-        ("--seed", "GRASPD_SEED", int, defaults.seed, "seed of the point sampling"),
-        (
-            "--num-points",
-            "GRASPD_NUM_POINTS",
-            int,
-            defaults.num_points,
-            "points sampled for the networks",
-        ),
-        (
-            "--min-fit-quality",
-            "GRASPD_MIN_FIT_QUALITY",
-            float,
-            loc.min_fit_quality,
-            "least fraction of each visible part of the bin (rim, walls, floor) that must lie "
-            "on the data",
-        ),
-        (
-            "--rim-width",
-            "GRASPD_RIM_WIDTH",
-            float,
-            loc.rim_width_m,
-            "band (m) just outside the bin's opening where its top edge is looked for",
-        ),
-    ):
-        p.add_argument(
-            flag, type=cast, default=_env(env, default, cast), help=f"{text} (env {env})"
-        )
+    add_settings_flags(p, PreprocessOptions)
     p.set_defaults(run=_run_preprocess)
 
 
@@ -99,27 +81,15 @@ def _run_preprocess(args: argparse.Namespace) -> int:
     from service.perception.pipeline import preprocess
     from service.perception.preprocess_report import PreprocessReport
 
-    try:
-        config = PipelineConfig(
-            seed=args.seed,
-            num_points=args.num_points,
-            localization=LocalizationConfig(
-                min_fit_quality=args.min_fit_quality, rim_width_m=args.rim_width
-            ),
-        )
-    except ValidationError as exc:
-        print(f"error: invalid option: {describe_validation_error(exc)}", file=sys.stderr)
-        return EXIT_USAGE
+    config = settings_from_flags(PreprocessOptions, args).pipeline()
     folder = args.scene or sample_scene_dir()
     try:
         scene = load_scene(folder)
         result = preprocess(scene, config)
-    except SceneError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_BAD_SCENE
-    except BinNotFoundError as exc:
-        print(f"error: {folder}: {exc}", file=sys.stderr)
-        return EXIT_BIN_NOT_FOUND
+    except GraspdError as exc:
+        where = f"{folder}: " if isinstance(exc, BinNotFoundError) else ""
+        print(f"error: {where}{exc}", file=sys.stderr)
+        return exc.kind.exit_status
     if args.out:
         _write_ply(args.out, result)
     if args.overlay:
@@ -159,7 +129,7 @@ def _text(r: PreprocessReport) -> str:
     return "\n".join(lines)
 
 
-def _write_ply(path: Path, result) -> None:
+def _write_ply(path: Path, result: PreprocessResult) -> None:
     import open3d as o3d
 
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(result.points_bin.astype(float)))
@@ -171,8 +141,6 @@ def _write_ply(path: Path, result) -> None:
 
 
 def _serve_parser(sub: argparse._SubParsersAction) -> None:
-    from service.serve.servers import ServerSettings
-
     p = sub.add_parser(
         "serve",
         help="run the grasp-detection service: HTTP and gRPC in one process",
@@ -185,28 +153,8 @@ def _serve_parser(sub: argparse._SubParsersAction) -> None:
             "(--grace-s). Every option can also be set by the environment variable named in its "
             "help; a flag wins over the variable."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    for name, field in ServerSettings.model_fields.items():
-        env = f"GRASPD_{name.upper()}"
-        flag = "--" + name.replace("_", "-")
-        default = field.default
-        if isinstance(default, bool):
-            raw = os.environ.get(env)
-            value = default if raw is None else raw.lower() in ("1", "true", "yes", "on")
-            p.add_argument(
-                flag,
-                action=argparse.BooleanOptionalAction,
-                default=value,
-                help=f"{field.description} (env {env})",
-            )
-            continue
-        p.add_argument(
-            flag,
-            default=os.environ.get(env, default),
-            metavar=name.upper(),
-            help=f"{field.description or name} (env {env})",
-        )
+    add_settings_flags(p, ServerSettings)
     p.set_defaults(run=_run_serve)
 
 
@@ -215,15 +163,9 @@ def _run_serve(args: argparse.Namespace) -> int:
     import threading
 
     from service.serve import logs
-    from service.serve.servers import Servers, ServerSettings
+    from service.serve.servers import Servers
 
-    try:
-        settings = ServerSettings.model_validate(
-            {name: getattr(args, name) for name in ServerSettings.model_fields}
-        )
-    except ValidationError as exc:
-        print(f"error: invalid option: {describe_validation_error(exc)}", file=sys.stderr)
-        return EXIT_USAGE
+    settings = settings_from_flags(ServerSettings, args)
     logs.configure(settings.log_level)
     try:
         servers = Servers(settings)
@@ -263,7 +205,7 @@ def _detect_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--url",
-        default=_env("GRASPD_URL", "http://127.0.0.1:8080", str),
+        default=os.environ.get("GRASPD_URL", "http://127.0.0.1:8080"),
         help="http://HOST:PORT or grpc://HOST:PORT (env GRASPD_URL)",
     )
     p.add_argument(
@@ -275,9 +217,12 @@ def _detect_parser(sub: argparse._SubParsersAction) -> None:
         default="both",
         help="which end effector(s) to detect for",
     )
-    p.add_argument("--top-k", type=int, default=5, help="grasps per end effector")
+    p.add_argument("--top-k", type=int, default=DEFAULT_TOP_K, help="grasps per end effector")
     p.add_argument(
-        "--min-distance", type=float, default=0.02, help="least distance (m) between grasps"
+        "--min-distance",
+        type=float,
+        default=DEFAULT_MIN_DISTANCE_M,
+        help="least distance (m) between grasps",
     )
     p.add_argument("--json", action="store_true", help="print the response as JSON")
     p.add_argument("--picture", type=Path, help="write the image with the grasps drawn (PNG)")
@@ -286,8 +231,11 @@ def _detect_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def _run_detect(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
     from service.api.schemas import DetectOptions
     from service.client import ClientError, GraspdClient, load_request
+    from service.core.errors import describe_validation_error
     from service.core.scene import sample_scene_dir
 
     try:
@@ -300,23 +248,16 @@ def _run_detect(args: argparse.Namespace) -> int:
         request = load_request(args.scene or sample_scene_dir(), options)
         client = GraspdClient(args.url, api_key=args.api_key, timeout_s=args.timeout)
     except ValidationError as exc:
-        print(f"error: invalid option: {describe_validation_error(exc)}", file=sys.stderr)
-        return EXIT_USAGE
+        raise OptionError(describe_validation_error(exc)) from None
     except (OSError, ValueError, GraspdError) as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_REFUSED
     try:
         with client:
             response = client.detect(request)
     except ClientError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return {
-            "invalid_scene": EXIT_BAD_SCENE,
-            "invalid_request": EXIT_USAGE,
-            "INVALID_ARGUMENT": EXIT_USAGE,
-            "bin_not_found": EXIT_BIN_NOT_FOUND,
-            "FAILED_PRECONDITION": EXIT_BIN_NOT_FOUND,
-        }.get(exc.kind, EXIT_SERVER)
+        return exc.kind.exit_status
     if args.picture and response.picture_png:
         args.picture.parent.mkdir(parents=True, exist_ok=True)
         args.picture.write_bytes(response.picture_png)
@@ -369,6 +310,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
+    except OptionError as exc:
+        print(f"error: invalid option: {exc}", file=sys.stderr)
+        return EXIT_REFUSED
     except BrokenPipeError:  # the reader (`| head`) stopped reading: not an error
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

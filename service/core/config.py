@@ -1,32 +1,31 @@
-"""Pipeline settings in one validated model; defaults follow the paper where it gives a value."""
+"""Every setting of the pipeline and of the end effectors, as validated pydantic models: one
+definition each, with its unit and the reason for its value. Defaults follow the paper where it
+gives one. Metres and radians throughout; cosines are named `_cos` and say their angle."""
+
+import math
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+DEFAULT_NUM_POINTS = 2048
+"""Points sampled per scene for the networks wherever nothing else says how many: what the
+shipped networks were trained on, the service's default, and training's and evaluation's."""
+PAPER_NUM_POINTS = 8192
+"""The paper's point count (its Fig. 10), against which runs state their deviation."""
 
-class LocalizationConfig(BaseModel):
-    """Bin localization: coarse rim search, then ICP of a rim-and-walls model."""
 
+ScorerPolicy = Literal["auto", "model", "baseline"]
+"""Which scorer an end effector gets: its network when a card is there, else the non-learned
+baseline (auto); the network or refuse to start (model); the baseline (baseline)."""
+
+
+class _Config(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    coarse_voxel_m: float = Field(0.01, gt=0, description="voxel of the coarse search cloud")
-    fine_voxel_m: float = Field(0.006, gt=0, description="voxel of the cloud ICP fits to")
-    rim_width_m: float = Field(
-        0.02, gt=0, description="band just outside the opening where the rim's top is looked for"
-    )
-    inlier_m: float = Field(0.01, gt=0, description="a model point this close to data matches")
-    min_fit_quality: float = Field(
-        0.3,
-        ge=0,
-        le=1,
-        description="least fraction of visible model points on the data, for each part of the "
-        "bin seen (rim, walls, floor); below it: bin not found",
-    )
 
-
-class PipelineConfig(BaseModel):
-    """Scene -> bin-frame cloud -> features."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class PreprocessConfig(_Config):
+    """Fused views -> the bin-frame cloud the networks read. Pinned in every model card: a
+    network is fed what it was trained on, whatever the defaults here become."""
 
     max_range_m: float = Field(4.0, gt=0, description="depth readings beyond this are dropped")
     crop_margin_m: float = Field(
@@ -44,15 +43,284 @@ class PipelineConfig(BaseModel):
         2.0, gt=0, description="statistical outlier removal: std ratio"
     )
     normal_radius_m: float = Field(0.05, gt=0, description="normal neighbourhood (paper: 5 cm)")
-    num_points: int = Field(8192, ge=1, description="points sampled for the networks (paper: 8192)")
-    seed: int = Field(0, description="seed of the point sampling")
+    normal_cell_m: float = Field(
+        0.01,
+        gt=0,
+        description="grid cell whose moments the normal estimation sums over the neighbourhood "
+        "(the neighbourhood is the cells whose centres lie within the radius)",
+    )
+
+
+class RimSearchConfig(_Config):
+    """Up direction, wall yaw and the rim's opening in a coarse top view (localization.search),
+    and the first poses made from the opening (localization.localize)."""
+
+    coarse_stride: int = Field(
+        2, ge=1, description="every n-th reading feeds the search: plenty for its 1 cm voxels"
+    )
+    min_coarse_points: int = Field(
+        500, ge=1, description="fewer coarse voxels: the depth images show almost nothing"
+    )
+    normal_radius_m: float = Field(0.03, gt=0, description="coarse normals: neighbourhood")
+    normal_neighbors: int = Field(16, ge=3, description="coarse normals: most neighbours")
+    up_facing_min_cos: float = Field(
+        0.5,
+        description="normals within 60 degrees of the cameras' reversed mean viewing direction "
+        "may be the floor's (floor, ground and rim share the up direction)",
+    )
+    min_up_normals: int = Field(
+        100, ge=1, description="fewer of them: no floor-like surface faces the cameras"
+    )
+    up_histogram_extent: float = Field(
+        0.87, gt=0, le=1, description="their 2D histogram spans +-sin(60 degrees)"
+    )
+    up_histogram_edges: int = Field(36, ge=3, description="bin edges along each histogram axis")
+    up_refine_window_rad: float = Field(
+        math.radians(25), gt=0, description="mean shift of the up direction: window half-angle"
+    )
+    up_refine_iterations: int = Field(10, ge=1, description="mean shift: most iterations")
+    up_converged_rad: float = Field(
+        math.radians(0.05), gt=0, description="mean shift: stop once a step turns less"
+    )
+    wall_max_up_cos: float = Field(
+        0.3, description="normals within 17 degrees of horizontal are wall normals"
+    )
+    min_wall_normals: int = Field(
+        50, ge=1, description="fewer of them: no wall-like vertical surfaces in view"
+    )
+    wall_histogram_bins: int = Field(
+        180, ge=8, description="bins of the wall normals' angle times 4 (the yaw mod 90 degrees)"
+    )
+    wall_refine_window_rad: float = Field(
+        math.radians(20), gt=0, description="the yaw's refinement: window half-angle in 4x space"
+    )
+    max_extent_m: float = Field(
+        5.0, gt=0, description="readings farther than this from the median are strays"
+    )
+    grid_m: float = Field(0.01, gt=0, description="cell of the top-view grids")
+    data_closing_cells: int = Field(
+        2, ge=0, description="gaps in the top view up to about twice this many cells count as seen"
+    )
+    rim_tolerance_m: float = Field(
+        0.015,
+        gt=0,
+        description="structure this far below a candidate rim height still encloses the opening",
+    )
+    opening_cut_cells: int = Field(
+        4,
+        ge=0,
+        description="free regions joined by necks under twice this many cells (8 cm) are cut "
+        "apart, so a gap where the rim leaves the view does not join the bin to the floor outside",
+    )
+    min_opening_m2: float = Field(
+        0.01, gt=0, description="smallest bin opening the search accepts (10 x 10 cm)"
+    )
+    min_top_cells: int = Field(50, ge=1, description="fewer top-view cells: no rim heights")
+    rim_histogram_bin_m: float = Field(0.005, gt=0, description="bins of the cells' top heights")
+    rim_min_cells: int = Field(
+        15, ge=1, description="a rim height is shared by at least this many top-view cells"
+    )
+    rim_min_share: float = Field(
+        0.005, ge=0, description="... and at least this share of them, whichever is more"
+    )
+    rim_above_floor_m: float = Field(
+        0.03, ge=0, description="rim heights stand at least this far above the commonest height"
+    )
+    max_rim_candidates: int = Field(8, ge=1, description="rim heights tried, highest first")
+    ring_cells: int = Field(
+        6, ge=1, description="width of the border around a free region checked for structure"
+    )
+    max_hole_share: float = Field(
+        0.35, ge=0, le=1, description="a free region whose holes exceed this share is no opening"
+    )
+    min_enclosed: float = Field(
+        0.45,
+        ge=0,
+        le=1,
+        description="least share of a free region's border that must be structure rather than "
+        "the edge of the data (a bin partly out of view still qualifies; the floor around a bin "
+        "does not)",
+    )
+    rim_end_m: float = Field(
+        0.03,
+        ge=0,
+        description="structure around the opening rising more than this above the rim height: "
+        "a level inside the bin, its walls going on above",
+    )
+    min_rectangularity: float = Field(
+        0.6, ge=0, le=1, description="least share of its bounding box an opening fills"
+    )
+    open_side_max_enclosed: float = Field(
+        0.5, ge=0, le=1, description="a side whose border is less structure than this is open"
+    )
+    size_tolerance_m: float = Field(
+        0.04, ge=0, description="an opening may differ from the given length or width by this"
+    )
+    size_tolerance_share: float = Field(
+        0.1, ge=0, description="... or by this share of it, whichever is more"
+    )
+    min_shift_m: float = Field(
+        0.01,
+        ge=0,
+        description="a bin longer than its opening by more than this, with one side at the edge "
+        "of the data, is also tried pushed out of view",
+    )
+    world_axis_min: float = Field(
+        0.1,
+        ge=0,
+        description="the bin's x points along world +x, or along +y when its x component is "
+        "below this (x nearly perpendicular to world x)",
+    )
+    floor_inset_m: float = Field(
+        0.03, ge=0, description="the floor height is measured this far inside the opening"
+    )
+    floor_percentile: float = Field(
+        2.0, ge=0, le=100, description="the floor is this percentile of the heights there"
+    )
+    min_floor_points: int = Field(
+        20, ge=1, description="fewer points there: the floor is not seen"
+    )
+    unseen_floor_depth_m: float = Field(
+        0.1, gt=0, description="with the floor unseen, it is taken this far below the rim"
+    )
+    min_height_m: float = Field(0.02, gt=0, description="a measured bin height is at least this")
+
+
+class BinModelConfig(_Config):
+    """The points sampled on the bin's surfaces that ICP fits and the quality check judges
+    (localization.model)."""
+
+    spacing_m: float = Field(0.01, gt=0, description="distance between model points")
+    rim_rings: int = Field(
+        4,
+        ge=1,
+        description="rings sampling the rim's band: the rim is found at a station when any ring "
+        "is, so thin and wide rims both count",
+    )
+    wall_band_m: float = Field(
+        0.06,
+        gt=0,
+        description="height of inner wall below the rim in the model: lower down, real totes' "
+        "walls slope and parts hide them",
+    )
+    wall_band_max_share: float = Field(
+        0.75, gt=0, le=1, description="... at most this share of a shallow bin's height"
+    )
+    floor_inset_m: float = Field(
+        0.02, ge=0, description="the floor model stays this far inside the walls"
+    )
+
+
+class RefineConfig(_Config):
+    """ICP of the bin model and the measured sides (localization.refine)."""
+
+    near_margin_m: float = Field(
+        0.04, gt=0, description="data this close to the first pose's rim and walls is fitted"
+    )
+    near_margin_measured_m: float = Field(
+        0.07, gt=0, description="... this close when a side is measured (the first pose is rougher)"
+    )
+    normal_radius_m: float = Field(0.02, gt=0, description="fine normals: neighbourhood")
+    normal_neighbors: int = Field(12, ge=3, description="fine normals: most neighbours")
+    target_max_distance_m: float = Field(
+        0.04, gt=0, description="data farther than this from every model point is not fitted"
+    )
+    target_min_normal_cos: float = Field(
+        0.5,
+        description="data is fitted where its normal is within 60 degrees of the nearest model "
+        "point's, so the outer face of a wall is not taken for its inner face",
+    )
+    icp_distances_m: tuple[float, ...] = Field(
+        (0.03, 0.01, 0.005), min_length=1, description="ICP correspondence distances, in turn"
+    )
+    icp_iterations: int = Field(20, ge=1, description="ICP iterations per distance")
+    icp_min_correspondences: int = Field(
+        30, ge=3, description="fewer matches at a distance: stop refining"
+    )
+    wall_span_inset_m: float = Field(
+        0.02, ge=0, description="a wall is measured from data this far inside its ends"
+    )
+    wall_face_band_m: float = Field(
+        0.03, gt=0, description="inner-face data lies within this of the fitted wall"
+    )
+    wall_face_below_rim_m: float = Field(
+        0.01, ge=0, description="... and at least this far below the rim"
+    )
+    wall_face_min_normal_cos: float = Field(
+        0.8, description="... facing into the bin within 37 degrees"
+    )
+    min_wall_face_points: int = Field(
+        30, ge=1, description="at least this much face data: the wall is where its median is"
+    )
+    rim_edge_inside_m: float = Field(
+        0.03, ge=0, description="else rim data from this far inside the fitted wall ..."
+    )
+    rim_edge_outside_m: float = Field(0.07, ge=0, description="... to this far outside it ...")
+    rim_edge_height_m: float = Field(
+        0.006, gt=0, description="... within this of the rim's height ..."
+    )
+    min_rim_edge_points: int = Field(15, ge=1, description="... at least this many of them ...")
+    rim_edge_percentile: float = Field(
+        3.0, ge=0, le=100, description="... whose inner edge is this percentile of their offsets"
+    )
+
+
+class FitQualityConfig(_Config):
+    """The fit judged against every camera's depth image (localization.quality)."""
+
+    hidden_m: float = Field(
+        0.02, gt=0, description="a reading this much nearer than a model point hides it"
+    )
+    min_facing_cos: float = Field(
+        0.3, description="model points seen more obliquely than 73 degrees are not judged"
+    )
+    min_camera_distance_m: float = Field(
+        0.05, gt=0, description="model points nearer the camera than this are not judged"
+    )
+    min_visible: int = Field(
+        20, ge=1, description="a part is scored when this many of its points (rim: stations) show"
+    )
+    min_visible_model_points: int = Field(
+        50, ge=1, description="fewer visible model points: the fitted bin is out of view"
+    )
+
+
+class LocalizationConfig(_Config):
+    """Bin localization: coarse rim search, then ICP of a rim-and-walls model, then the fit
+    judged against the depth images. The first five are the settings a cell may need."""
+
+    coarse_voxel_m: float = Field(0.01, gt=0, description="voxel of the coarse search cloud")
+    fine_voxel_m: float = Field(0.006, gt=0, description="voxel of the cloud ICP fits to")
+    rim_width_m: float = Field(
+        0.02, gt=0, description="band just outside the opening where the rim's top is looked for"
+    )
+    inlier_m: float = Field(0.01, gt=0, description="a model point this close to data matches")
+    min_fit_quality: float = Field(
+        0.3,
+        ge=0,
+        le=1,
+        description="least fraction of visible model points on the data, for each part of the "
+        "bin seen (rim, walls, floor); below it: bin not found",
+    )
+    search: RimSearchConfig = RimSearchConfig()
+    model: BinModelConfig = BinModelConfig()
+    refine: RefineConfig = RefineConfig()
+    quality: FitQualityConfig = FitQualityConfig()
+
+
+class PipelineConfig(_Config):
+    """Scene -> localized bin -> bin-frame cloud -> sampled network input."""
+
+    preprocess: PreprocessConfig = PreprocessConfig()
     localization: LocalizationConfig = LocalizationConfig()
+    num_points: int = Field(
+        DEFAULT_NUM_POINTS, ge=1, description="points sampled for the networks"
+    )
+    seed: int = Field(0, description="seed of the point sampling")
 
 
-class SuctionCup(BaseModel):
+class SuctionCup(_Config):
     """The suction end effector."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     diameter_m: float = Field(0.02, gt=0, description="cup diameter: the flat patch it seals on")
     max_tilt_rad: float = Field(
@@ -71,10 +339,8 @@ class SuctionCup(BaseModel):
     )
 
 
-class TwoFingerGripper(BaseModel):
+class TwoFingerGripper(_Config):
     """The parallel two-finger end effector, grasping vertically."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     max_opening_m: float = Field(0.07, gt=0, description="largest distance between the fingers")
     finger_thickness_m: float = Field(0.008, gt=0, description="finger size along the closing")
@@ -93,10 +359,8 @@ class TwoFingerGripper(BaseModel):
     )
 
 
-class EndEffectorConfig(BaseModel):
+class EndEffectorConfig(_Config):
     """Both end effectors; recorded with every dataset annotated for them."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     suction: SuctionCup = SuctionCup()
     gripper: TwoFingerGripper = TwoFingerGripper()

@@ -1,6 +1,109 @@
-"""Errors the service reports to its callers, each with a kind the interfaces map to a status."""
+"""The one list of error kinds, with the HTTP status, gRPC code and command-line exit status of
+each, and the exceptions that carry them. Both servers, the client and the CLIs read them here."""
+
+from __future__ import annotations
+
+from enum import StrEnum
 
 from pydantic import ValidationError
+
+EXIT_REFUSED, EXIT_BIN_NOT_FOUND, EXIT_FAILED = 2, 3, 4
+"""Exit statuses of the commands: the scene, request or option refused; no bin found; the
+server busy, unreachable or failing (and anything else that went wrong)."""
+
+
+class ErrorKind(StrEnum):
+    """An error kind: its wire name, HTTP status, gRPC status code name and exit status."""
+
+    def __new__(cls, name: str, http_status: int, grpc_code: str, exit_status: int, when: str):
+        kind = str.__new__(cls, name)
+        kind._value_ = name
+        kind.http_status, kind.grpc_code, kind.exit_status, kind.when = (
+            http_status,
+            grpc_code,
+            exit_status,
+            when,
+        )
+        return kind
+
+    INVALID_SCENE = (
+        "invalid_scene",
+        400,
+        "INVALID_ARGUMENT",
+        EXIT_REFUSED,
+        "undecodable images, colour and depth of different sizes, wrong depth dtype, absurd "
+        "intrinsics, scene.json fields missing, an image not uploaded, a pickled .npy",
+    )
+    INVALID_REQUEST = (
+        "invalid_request",
+        422,
+        "INVALID_ARGUMENT",
+        EXIT_REFUSED,
+        "malformed JSON or multipart, unknown or mistyped fields, options out of range",
+    )
+    BIN_NOT_FOUND = (
+        "bin_not_found",
+        422,
+        "FAILED_PRECONDITION",
+        EXIT_BIN_NOT_FOUND,
+        "no bin localized (all-zero or NaN depth, no rim in view, ...)",
+    )
+    PAYLOAD_TOO_LARGE = (
+        "payload_too_large",
+        413,
+        "RESOURCE_EXHAUSTED",
+        EXIT_FAILED,
+        "a request body over the server's limit",
+    )
+    BUSY = (
+        "busy",
+        503,
+        "RESOURCE_EXHAUSTED",
+        EXIT_FAILED,
+        "every worker running and the queue full; or the server starting or stopping",
+    )
+    DEADLINE_EXCEEDED = (
+        "deadline_exceeded",
+        504,
+        "DEADLINE_EXCEEDED",
+        EXIT_FAILED,
+        "past the request's deadline",
+    )
+    UNAUTHENTICATED = (
+        "unauthenticated",
+        401,
+        "UNAUTHENTICATED",
+        EXIT_FAILED,
+        "the server wants an API key and the request lacks it or brings a wrong one",
+    )
+    INTERNAL = (
+        "internal",
+        500,
+        "INTERNAL",
+        EXIT_FAILED,
+        "a fault of the server (logged there), never a client's mistake",
+    )
+    UNREACHABLE = (
+        "unreachable",
+        503,
+        "UNAVAILABLE",
+        EXIT_FAILED,
+        "client side only: no graspd server answered at that address",
+    )
+
+
+def grpc_failure_kind(code_name: str, details: str, sent: str | None) -> ErrorKind:
+    """The kind of a failed gRPC call: the one the server sent (its trailing metadata), else that
+    of the channel's or grpcio's own refusal, which carries none (server unreachable, the
+    caller's deadline, the message-size and concurrent-call limits)."""
+    try:
+        return ErrorKind(sent)
+    except ValueError:
+        pass
+    if code_name == "RESOURCE_EXHAUSTED":
+        too_large = "larger than max" in details
+        return ErrorKind.PAYLOAD_TOO_LARGE if too_large else ErrorKind.BUSY
+    return next((k for k in ErrorKind if k.grpc_code == code_name), ErrorKind.INTERNAL)
 
 
 def describe_validation_error(exc: ValidationError) -> str:
@@ -17,75 +120,48 @@ def describe_validation_error(exc: ValidationError) -> str:
 
 
 class GraspdError(Exception):
-    """Base of every error caused by what a caller sent or by what the scene shows."""
+    """Base of every error graspd reports; a fault of its own unless a subclass says otherwise."""
 
-    kind = "error"
+    kind: ErrorKind = ErrorKind.INTERNAL
 
 
 class SceneError(GraspdError):
     """A scene is malformed: names the file, the field and what was expected."""
 
-    kind = "invalid_scene"
-
-
-class BinNotFoundError(GraspdError):
-    """No bin of the requested size could be localized with enough confidence."""
-
-    kind = "bin_not_found"
+    kind = ErrorKind.INVALID_SCENE
 
 
 class RequestError(GraspdError):
     """A request is malformed (missing or mistyped fields, options out of range)."""
 
-    kind = "invalid_request"
+    kind = ErrorKind.INVALID_REQUEST
 
 
-class BusyError(GraspdError):
-    """Every worker is busy and the queue is full: try again shortly."""
+class BinNotFoundError(GraspdError):
+    """No bin of the requested size could be localized with enough confidence."""
 
-    kind = "busy"
-
-
-class DeadlineExceededError(GraspdError):
-    """The request's deadline passed before its answer was ready."""
-
-    kind = "deadline_exceeded"
-
-
-HTTP_STATUS = {
-    "invalid_scene": 400,
-    "invalid_request": 422,
-    "model_card": 500,
-    "bin_not_found": 422,
-    "busy": 503,
-    "deadline_exceeded": 504,
-    "unauthenticated": 401,
-    "payload_too_large": 413,
-    "internal": 500,
-}
-"""HTTP status of each error kind."""
-
-GRPC_STATUS = {
-    "invalid_scene": "INVALID_ARGUMENT",
-    "invalid_request": "INVALID_ARGUMENT",
-    "model_card": "INTERNAL",
-    "bin_not_found": "FAILED_PRECONDITION",
-    "busy": "RESOURCE_EXHAUSTED",
-    "deadline_exceeded": "DEADLINE_EXCEEDED",
-    "unauthenticated": "UNAUTHENTICATED",
-    "payload_too_large": "RESOURCE_EXHAUSTED",
-    "internal": "INTERNAL",
-}
-"""gRPC status code name of each error kind."""
-
-
-class UnauthenticatedError(GraspdError):
-    """The server wants an API key and the request brought none or a wrong one."""
-
-    kind = "unauthenticated"
+    kind = ErrorKind.BIN_NOT_FOUND
 
 
 class PayloadTooLargeError(GraspdError):
     """A request body over the configured limit."""
 
-    kind = "payload_too_large"
+    kind = ErrorKind.PAYLOAD_TOO_LARGE
+
+
+class BusyError(GraspdError):
+    """Every worker is busy and the queue is full: try again shortly."""
+
+    kind = ErrorKind.BUSY
+
+
+class DeadlineExceededError(GraspdError):
+    """The request's deadline passed before its answer was ready."""
+
+    kind = ErrorKind.DEADLINE_EXCEEDED
+
+
+class UnauthenticatedError(GraspdError):
+    """The server wants an API key and the request brought none or a wrong one."""
+
+    kind = ErrorKind.UNAUTHENTICATED

@@ -1,7 +1,8 @@
 """Pure rigid-body helpers. Points are (N, 3) float arrays in metres; transforms are 4x4 `T_a_b`
-mapping coordinates in frame b to frame a."""
+mapping coordinates in frame b to frame a; quaternions are (x, y, z, w)."""
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 
 def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
@@ -44,6 +45,17 @@ def rotation_z(angle_rad: float) -> np.ndarray:
     """3x3 rotation about z by `angle_rad`."""
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def quaternion_xyzw(R: np.ndarray) -> np.ndarray:
+    """(4,) unit quaternion (x, y, z, w) of a 3x3 rotation, w >= 0."""
+    q = Rotation.from_matrix(R).as_quat()
+    return -q if q[3] < 0 else q
+
+
+def rotation_from_quaternion(q_xyzw: np.ndarray) -> np.ndarray:
+    """3x3 rotation of a (4,) quaternion (x, y, z, w); normalized first."""
+    return Rotation.from_quat(q_xyzw).as_matrix()
 
 
 def rotation_angle_rad(R_a: np.ndarray, R_b: np.ndarray) -> float:

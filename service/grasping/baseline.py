@@ -15,7 +15,7 @@ from scipy.ndimage import maximum_filter
 from scipy.spatial import cKDTree
 
 from service.core.config import SuctionCup, TwoFingerGripper
-from service.grasping.grasp_geometry import GRIPPER_ANGLES, closing_direction, gripper_angle_rad
+from service.grasping.gripper_angles import GRIPPER_ANGLES, closing_direction, gripper_angle_rad
 from service.perception.heightmap import HeightmapGrid, occupancy_heightmap, sample_nearest
 
 

@@ -19,6 +19,8 @@ from typing import Literal
 import numpy as np
 
 from service.api.schemas import (
+    DEFAULT_MIN_DISTANCE_M,
+    DEFAULT_TOP_K,
     END_EFFECTORS,
     FRAMES,
     BinInfo,
@@ -31,37 +33,34 @@ from service.api.schemas import (
     ScorerInfo,
     Vector3,
 )
-from service.core.config import EndEffectorConfig, PipelineConfig
+from service.core.config import EndEffectorConfig, ScorerPolicy
 from service.core.errors import DeadlineExceededError, RequestError, SceneError
-from service.core.geometry import invert, make_transform
+from service.core.geometry import (
+    invert,
+    make_transform,
+    quaternion_xyzw,
+    rotation_from_quaternion,
+)
 from service.core.scene import SCENE_FILE, Scene, build_scene, parse_scene_spec
 from service.grasping.baseline import gripper_scores_on, suction_scores
 from service.grasping.drawing import draw_grasps
 from service.grasping.grasp_geometry import (
-    GRIPPER_ANGLES,
     GraspPose,
-    gripper_angle_rad,
     gripper_clear_of_walls,
     gripper_opening,
     gripper_rotation,
-    quaternion_xyzw,
-    rotation_from_quaternion,
     spread_out,
     suction_clear_of_walls,
     suction_rotations,
 )
+from service.grasping.gripper_angles import GRIPPER_ANGLES, gripper_angle_rad
 from service.grasping.inference import AffordanceModel
-from service.grasping.model_card import ModelCard, find_cards
+from service.grasping.model_card import ModelCard, find_cards, pipeline_for
 from service.perception.heightmap import occupancy_heightmap
 from service.perception.pipeline import PreprocessResult, preprocess
 
 log = logging.getLogger("graspd.detect")
 
-Policy = Literal["auto", "model", "baseline"]
-DEFAULT_TOP_K = 5
-DEFAULT_MIN_DISTANCE_M = 0.02
-DEFAULT_POINTS = 2048
-"""Points sampled per scene when no network says how many it was trained on."""
 CANDIDATES = 2000
 """Best-scored points turned into poses per end effector before walls and spreading."""
 
@@ -76,15 +75,15 @@ class LoadedModel:
 
 
 class Detector:
-    """The loaded networks, the policy choosing network or baseline, and the settings.
+    """The loaded networks, the policy choosing network or baseline, and the pipeline.
 
-    `num_points`: points sampled per scene; by default the most any loaded network was
-    trained on (its card's `points`), else DEFAULT_POINTS."""
+    The pipeline is the one the loaded networks' cards pin (their preprocessing and point
+    count); with no network, the defaults and `num_points` (DEFAULT_NUM_POINTS unless given)."""
 
     def __init__(
         self,
         models_dir: Path | None,
-        policy: dict[str, Policy],
+        policy: dict[str, ScorerPolicy],
         num_points: int | None = None,
         effectors: EndEffectorConfig | None = None,
         threads: int = 0,
@@ -92,7 +91,7 @@ class Detector:
     ) -> None:
         self.effectors = effectors or EndEffectorConfig()
         cards = find_cards(models_dir) if models_dir is not None and models_dir.is_dir() else {}
-        self.models: dict[str, LoadedModel] = {}
+        chosen: dict[str, ModelCard] = {}
         for effector in END_EFFECTORS:
             choice = policy.get(effector, "auto")
             card = cards.get(effector)
@@ -102,22 +101,18 @@ class Detector:
                     "model card"
                 )
             if card is not None and choice in ("auto", "model"):
-                network = AffordanceModel.from_card(card, models_dir, threads, device)
-                self.models[effector] = LoadedModel(card, network)
-                log.info(
-                    "loaded model",
-                    extra={
-                        "effector": effector,
-                        "model": card.name,
-                        "providers": network.providers,
-                    },
-                )
+                chosen[effector] = card
             else:
                 log.info("baseline scorer", extra={"effector": effector, "policy": choice})
-        trained = [m.card.points for m in self.models.values()]
-        self.pipeline = PipelineConfig(
-            num_points=num_points or max(trained, default=DEFAULT_POINTS)
-        )
+        self.pipeline = pipeline_for(chosen, num_points)
+        self.models: dict[str, LoadedModel] = {}
+        for effector, card in chosen.items():
+            network = AffordanceModel.from_card(card, models_dir, threads, device)
+            self.models[effector] = LoadedModel(card, network)
+            log.info(
+                "loaded model",
+                extra={"effector": effector, "model": card.name, "providers": network.providers},
+            )
 
     def scorers(self) -> dict[str, ScorerInfo]:
         """Which scorer runs for each end effector."""

@@ -1,13 +1,9 @@
-"""Grasp geometry: the gripper's 16 angles (the one convention shared by labels, training and
-inference) and the 6-DoF tool poses the service returns. Pure functions, bin frame, metres.
+"""Grasp geometry: the 6-DoF tool poses the service returns, the gripper's opening measured on
+the heightmap, clearance from the walls, and spreading the grasps out. Pure functions, bin
+frame, metres; the gripper's angles are service.grasping.gripper_angles.
 
 Tool frame of every pose: z along the approach (into the part), y along the gripper's closing
 line, x = y cross z; origin at the suction cup's contact point or between the fingertips.
-
-A vertical grasp closes its fingers along a horizontal direction of the bin frame. Angle
-theta is measured about the bin's +z from its +y axis: closing direction (-sin theta,
-cos theta, 0). The gripper model sees the cloud rotated so that the closing direction of
-rotation k lies along +y (the paper: "the y axis indicates the orientation of the gripper").
 """
 
 from __future__ import annotations
@@ -17,34 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from service.core.config import SuctionCup, TwoFingerGripper
-from service.core.geometry import rotation_z
+from service.grasping.gripper_angles import closing_direction
 from service.perception.heightmap import HeightmapGrid, sample_nearest
-
-GRIPPER_ANGLES = 16
-"""Discrete vertical grasp angles, 360/16 degrees apart (paper Sec. 3.2.1)."""
-
-
-def gripper_angle_rad(k: int | np.ndarray, n: int = GRIPPER_ANGLES) -> np.ndarray:
-    """Angle of rotation index k."""
-    return 2.0 * np.pi * np.asarray(k) / n
-
-
-def closing_direction(theta_rad: float | np.ndarray) -> np.ndarray:
-    """(..., 3) unit closing direction in the bin frame for angle theta."""
-    theta = np.asarray(theta_rad, dtype=np.float64)
-    return np.stack([-np.sin(theta), np.cos(theta), np.zeros_like(theta)], axis=-1)
-
-
-def angle_index(theta_rad: float | np.ndarray, n: int = GRIPPER_ANGLES) -> np.ndarray:
-    """Nearest rotation index of angle theta."""
-    return np.mod(np.rint(np.asarray(theta_rad) / (2.0 * np.pi / n)), n).astype(np.int64)
-
-
-def rotate_for_angle(points_bin: np.ndarray, k: int, n: int = GRIPPER_ANGLES) -> np.ndarray:
-    """(N, 3) bin-frame points as the gripper model sees them for rotation k: turned by
-    -theta_k about z, so that closing direction k becomes +y."""
-    R = rotation_z(-float(gripper_angle_rad(k, n)))
-    return np.einsum("ij,nj->ni", R, points_bin)
 
 
 @dataclass(frozen=True)
@@ -186,35 +156,3 @@ def spread_out(positions: np.ndarray, order: np.ndarray, min_distance_m: float, 
             continue
         kept.append(int(i))
     return kept
-
-
-def quaternion_xyzw(R: np.ndarray) -> np.ndarray:
-    """(4,) unit quaternion (x, y, z, w), w >= 0, of a 3x3 rotation."""
-    m = R
-    trace = m[0, 0] + m[1, 1] + m[2, 2]
-    if trace > 0:
-        s = 2.0 * np.sqrt(trace + 1.0)
-        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [s / 4, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 1] + m[1, 0]) / s, s / 4, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, s / 4, (m[1, 0] - m[0, 1]) / s]
-    q = np.asarray(q) / np.linalg.norm(q)
-    return -q if q[3] < 0 else q
-
-
-def rotation_from_quaternion(q_xyzw: np.ndarray) -> np.ndarray:
-    """3x3 rotation of a (4,) quaternion (x, y, z, w); normalized first."""
-    x, y, z, w = np.asarray(q_xyzw, dtype=float) / np.linalg.norm(q_xyzw)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )

@@ -1,6 +1,7 @@
-"""Affordance inference with onnxruntime: the network input a card describes, built from a
-bin-frame cloud, and the per-point probabilities of a good grasp. Training builds its inputs
-with the same functions, so what a network learnt on is what the service feeds it."""
+"""Affordance inference with onnxruntime: the network input a card describes (its features, in
+its order), built from a bin-frame cloud, and the per-point probabilities of a good grasp.
+Training builds its inputs with the same functions, so what a network learnt on is what the
+service feeds it."""
 
 from __future__ import annotations
 
@@ -9,40 +10,60 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-from service.grasping.grasp_geometry import GRIPPER_ANGLES, rotate_for_angle
-from service.grasping.model_card import ModelCard
+from service.grasping.gripper_angles import GRIPPER_ANGLES, rotate_for_angle
+from service.grasping.model_card import Feature, ModelCard
 
-SUCTION_FEATURES = ["x", "y", "z", "r", "g", "b", "nx", "ny", "nz"]
-GRIPPER_FEATURES = ["x", "y", "z", "r", "g", "b"]
+SUCTION_FEATURES: list[Feature] = ["x", "y", "z", "r", "g", "b", "nx", "ny", "nz"]
+"""What graspd-train feeds a suction network (and its card records)."""
+GRIPPER_FEATURES: list[Feature] = ["x", "y", "z", "r", "g", "b"]
+"""What graspd-train feeds a gripper network (and its card records)."""
+FEATURE_COLUMNS: dict[str, int] = {f: i for i, f in enumerate(SUCTION_FEATURES)}
+"""Column of each feature in [xyz, rgb, normal]."""
 
 
-def suction_features(
-    points_bin: np.ndarray, colors: np.ndarray, normals_bin: np.ndarray
+def default_features(effector: str) -> list[Feature]:
+    """The features graspd-train feeds a network of `effector`."""
+    return SUCTION_FEATURES if effector == "suction" else GRIPPER_FEATURES
+
+
+def point_features(
+    points_bin: np.ndarray, colors: np.ndarray, normals_bin: np.ndarray, features: list[str]
 ) -> np.ndarray:
-    """(M, 9) float32 [xyz (m, bin frame), rgb (0-1), unit normal] of M points."""
-    return np.c_[points_bin, colors, normals_bin].astype(np.float32)
+    """(M, len(features)) float32 columns of M points, in the order `features` names them:
+    x, y, z (m, bin frame), r, g, b (0-1), nx, ny, nz (unit normal)."""
+    every = np.c_[points_bin, colors, normals_bin]
+    return every[:, [FEATURE_COLUMNS[f] for f in features]].astype(np.float32)
 
 
-def gripper_features(points_bin: np.ndarray, colors: np.ndarray, rotation: int) -> np.ndarray:
-    """(M, 6) float32 [xyz, rgb] of gripper rotation `rotation`: the cloud turned so that
-    closing direction `rotation` is +y (service.grasping.grasp_geometry)."""
-    return np.c_[rotate_for_angle(points_bin, rotation), colors].astype(np.float32)
+def rotated_features(
+    points_bin: np.ndarray,
+    colors: np.ndarray,
+    normals_bin: np.ndarray,
+    features: list[str],
+    rotation: int,
+) -> np.ndarray:
+    """point_features of the cloud turned so that gripper closing direction `rotation` is +y
+    (service.grasping.gripper_angles): what a gripper network reads for that angle."""
+    turned = rotate_for_angle(points_bin, rotation), rotate_for_angle(normals_bin, rotation)
+    return point_features(turned[0], colors, turned[1], features)
 
 
 def network_input(
     effector: str,
     head: str,
+    features: list[str],
     points_bin: np.ndarray,
     colors: np.ndarray,
     normals_bin: np.ndarray,
 ) -> np.ndarray:
-    """The `features` tensor of a network (its card's effector and head) for one cloud:
-    (1, M, 9) suction, (16, M, 6) per-rotation gripper, (1, M, 6) multi-angle gripper."""
+    """The `features` tensor of a network (its card's effector, head and features) for one
+    cloud: (1, M, C) suction, (16, M, C) per-rotation gripper, (1, M, C) multi-angle gripper."""
+    cloud = points_bin, colors, normals_bin
     if effector == "suction":
-        return suction_features(points_bin, colors, normals_bin)[None]
+        return point_features(*cloud, features)[None]
     if head == "multi-angle":
-        return gripper_features(points_bin, colors, 0)[None]
-    return np.stack([gripper_features(points_bin, colors, k) for k in range(GRIPPER_ANGLES)])
+        return rotated_features(*cloud, features, 0)[None]
+    return np.stack([rotated_features(*cloud, features, k) for k in range(GRIPPER_ANGLES)])
 
 
 def providers(device: str) -> list[str]:
@@ -63,11 +84,19 @@ class AffordanceModel:
     """One ONNX network loaded once; `scores` is safe to call from several threads."""
 
     def __init__(
-        self, path: Path, effector: str, head: str, threads: int = 0, device: str = "cpu"
+        self,
+        path: Path,
+        effector: str,
+        head: str,
+        features: list[str] | None = None,
+        threads: int = 0,
+        device: str = "cpu",
     ) -> None:
+        """`features`: the input channels in order (the card's); default: graspd-train's."""
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
         self.effector, self.head = effector, head
+        self.features = features or default_features(effector)
         self.session = ort.InferenceSession(str(path), options, providers=providers(device))
         self.providers = self.session.get_providers()
         self.input_name = self.session.get_inputs()[0].name
@@ -77,12 +106,16 @@ class AffordanceModel:
         cls, card: ModelCard, folder: Path, threads: int = 0, device: str = "cpu"
     ) -> AffordanceModel:
         """The network a (loaded, checked) card in `folder` describes."""
-        return cls(folder / card.onnx.file, card.effector, card.head, threads, device)
+        return cls(
+            folder / card.onnx.file, card.effector, card.head, card.features, threads, device
+        )
 
     def scores(
         self, points_bin: np.ndarray, colors: np.ndarray, normals_bin: np.ndarray
     ) -> np.ndarray:
         """(M,) suction or (16, M) gripper probabilities of "good" for M points."""
-        x = network_input(self.effector, self.head, points_bin, colors, normals_bin)
+        x = network_input(
+            self.effector, self.head, self.features, points_bin, colors, normals_bin
+        )
         out = self.session.run(None, {self.input_name: x})[0]
         return out[0] if self.effector == "suction" else out

@@ -1,6 +1,7 @@
-"""Model cards: what a shipped ONNX affordance network is, how it was trained and how well it
-scored. The service finds and loads networks only through their cards (`<name>.json` beside
-`<name>.onnx`), which pin the file by sha256."""
+"""Model cards: what a shipped ONNX affordance network is, what it is fed, how it was trained and
+how well it scored. The service finds and loads networks only through their cards
+(`<name>.json` beside `<name>.onnx`), which pin the file by sha256 and the preprocessing it was
+trained on, so the service builds its pipeline from the cards, not from its own defaults."""
 
 from __future__ import annotations
 
@@ -8,11 +9,15 @@ import hashlib
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from service.core.config import DEFAULT_NUM_POINTS, PipelineConfig, PreprocessConfig
 from service.core.errors import GraspdError, describe_validation_error
 
-CARD_FORMAT = "graspd.model-card/v1"
+CARD_FORMAT = "graspd.model-card/v2"
+"""v2 added `preprocessing`; a v1 card is refused (it cannot say what its network was fed)."""
+Feature = Literal["x", "y", "z", "r", "g", "b", "nx", "ny", "nz"]
+"""A point feature a network reads: bin-frame position (m), colour (0-1), unit normal."""
 
 
 class _Strict(BaseModel):
@@ -104,26 +109,37 @@ class OnnxFile(_Strict):
 class ModelCard(_Strict):
     """Everything the service and a reader need to know about one shipped network."""
 
-    format: Literal["graspd.model-card/v1"] = CARD_FORMAT
+    format: Literal["graspd.model-card/v2"] = CARD_FORMAT
     name: str
     effector: Literal["suction", "gripper"]
     variant: Literal["paper", "fast"]
     head: Literal["per-rotation", "multi-angle"]
     points: int = Field(ge=1, description="points per cloud the network was trained and scored on")
+    preprocessing: PreprocessConfig = Field(
+        description="the preprocessing of the clouds it was trained on; the service feeds it the "
+        "same (service.perception.pipeline)"
+    )
     architecture: Architecture
     input: TensorSpec
     output: TensorSpec
-    features: list[str] = Field(description="input channels, in order")
+    features: list[Feature] = Field(description="input channels, in order")
     normalization: str
     onnx: OnnxFile
     training: Training
     evaluation: Evaluation
 
+    @model_validator(mode="after")
+    def _features_fill_the_input(self) -> ModelCard:
+        if self.input.shape[-1] != len(self.features):
+            raise ValueError(
+                f"features: {len(self.features)} named, but the input has "
+                f"{self.input.shape[-1]} channels"
+            )
+        return self
+
 
 class ModelCardError(GraspdError):
     """A card that does not parse, or an ONNX file that is missing or not the one it names."""
-
-    kind = "model_card"
 
 
 def sha256_of(path: Path) -> str:
@@ -137,9 +153,17 @@ def sha256_of(path: Path) -> str:
 def load_card(path: Path) -> ModelCard:
     """The card at `path`, after checking that its ONNX file is there and has its sha256."""
     try:
-        card = ModelCard.model_validate_json(path.read_text())
+        text = path.read_text()
     except OSError as exc:
         raise ModelCardError(f"{path}: cannot read ({exc.strerror})") from exc
+    if '"graspd.model-card/v1"' in text:
+        raise ModelCardError(
+            f"{path}: a graspd.model-card/v1 card, which does not record the preprocessing its "
+            "network was trained on, so the service cannot feed it the same; export the run "
+            "again with graspd-export (the cards in models/ are v2)"
+        )
+    try:
+        card = ModelCard.model_validate_json(text)
     except ValidationError as exc:
         raise ModelCardError(f"{path}: {describe_validation_error(exc)}") from exc
     onnx_path = path.parent / card.onnx.file
@@ -161,3 +185,26 @@ def find_cards(folder: Path) -> dict[str, ModelCard]:
             raise ModelCardError(f"{folder}: more than one {card.effector} model card")
         cards[card.effector] = card
     return cards
+
+
+def pipeline_for(cards: dict[str, ModelCard], num_points: int | None = None) -> PipelineConfig:
+    """The one pipeline that feeds every network of `cards` what it was trained on: their
+    preprocessing and point count (`num_points`, or DEFAULT_NUM_POINTS, when no card says).
+    Refuses cards that disagree, and a `num_points` a card contradicts."""
+    if not cards:
+        return PipelineConfig(num_points=num_points or DEFAULT_NUM_POINTS)
+    (first, card), *others = sorted(cards.items())
+    for name, other in others:
+        if (other.preprocessing, other.points) != (card.preprocessing, card.points):
+            raise ModelCardError(
+                f"the {first} and {name} networks were trained on different preprocessing "
+                f"({card.points} vs {other.points} points; {card.preprocessing} vs "
+                f"{other.preprocessing}), but one scene is preprocessed once for both: serve "
+                "networks trained alike, or one of them with the baseline"
+            )
+    if num_points is not None and num_points != card.points:
+        raise ModelCardError(
+            f"--num-points {num_points}, but the {first} network was trained on {card.points} "
+            "points and is fed what it was trained on: leave --num-points unset"
+        )
+    return PipelineConfig(preprocess=card.preprocessing, num_points=card.points)

@@ -1,4 +1,4 @@
-"""The scene pipeline: RGB-D views -> localized bin -> bin-frame cloud -> network features.
+"""The scene pipeline: RGB-D views -> localized bin -> bin-frame cloud -> the sampled points.
 
 Stages (each a pure function, each timed by `preprocess`):
 1. points:   depth -> points per view, invalid readings dropped, colours attached, to world;
@@ -9,7 +9,10 @@ Stages (each a pure function, each timed by `preprocess`):
 5. outliers: statistical outlier removal;
 6. normals:  from the neighbours within 5 cm, facing the camera that saw the point (up and out
              of the surface);
-7. sample:   seeded random sample of 8192 points with indices into the cloud.
+7. sample:   seeded random sample of `num_points` points with indices into the cloud.
+
+What stages 1 and 3-6 do is set by a PreprocessConfig, which every model card pins: the service
+feeds each network exactly the preprocessing it was trained on.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from service.core.config import PipelineConfig
+from service.core.config import PipelineConfig, PreprocessConfig
 from service.core.errors import BinNotFoundError
 from service.core.geometry import invert, transform_points
 from service.core.scene import Scene, View
@@ -74,7 +77,7 @@ def fuse_views(views: list[View], max_range_m: float) -> WorldCloud:
 
 
 def crop_to_bin(
-    points_bin: np.ndarray, size_m: tuple[float, float, float], config: PipelineConfig
+    points_bin: np.ndarray, size_m: tuple[float, float, float], config: PreprocessConfig
 ) -> np.ndarray:
     """(N,) bool: points inside the bin's inner volume (walls excluded)."""
     L, W, H = size_m
@@ -121,16 +124,6 @@ class PreprocessResult:
     """Milliseconds per stage, plus `total`."""
     warnings: list[str] = field(default_factory=list)
 
-    def suction_features(self) -> np.ndarray:
-        """(num_points, 9) float32 [x, y, z, r, g, b, nx, ny, nz] of the sampled points."""
-        i = self.sample
-        return np.concatenate([self.points_bin[i], self.colors[i], self.normals_bin[i]], axis=1)
-
-    def gripper_features(self) -> np.ndarray:
-        """(num_points, 6) float32 [x, y, z, r, g, b] of the sampled points."""
-        i = self.sample
-        return np.concatenate([self.points_bin[i], self.colors[i]], axis=1)
-
 
 class _Stopwatch:
     def __init__(self) -> None:
@@ -146,13 +139,14 @@ class _Stopwatch:
 def preprocess(scene: Scene, config: PipelineConfig | None = None) -> PreprocessResult:
     """Run every stage on a scene; raises BinNotFoundError when the bin cannot be localized."""
     config = config or PipelineConfig()
+    steps = config.preprocess
     clock = _Stopwatch()
     start = time.perf_counter()
     counts: dict[str, int] = {}
     warnings: list[str] = []
 
     with clock.stage("points"):
-        world = fuse_views(scene.views, config.max_range_m)
+        world = fuse_views(scene.views, steps.max_range_m)
     counts["points"] = len(world.points)
 
     with clock.stage("localize"):
@@ -166,24 +160,26 @@ def preprocess(scene: Scene, config: PipelineConfig | None = None) -> Preprocess
             fit, T_world_bin = None, scene.T_world_bin
             size = scene.bin_size_m
             if any(s is None for s in size):
-                size, more = bin_size_in_frame(world.points, T_world_bin, size)
+                size, more = bin_size_in_frame(
+                    world.points, T_world_bin, size, config.localization
+                )
                 warnings += more
 
     with clock.stage("crop"):
         T_bin_world = invert(T_world_bin)
         points_bin = transform_points(T_bin_world, world.points)
-        inside = crop_to_bin(points_bin, size, config)
+        inside = crop_to_bin(points_bin, size, steps)
         points_bin = points_bin[inside]
         colors, view_ids = world.colors[inside], world.view_ids[inside]
     counts["crop"] = len(points_bin)
 
     with clock.stage("voxel"):
-        voxels = voxel_downsample(points_bin, config.voxel_m, colors, view_ids)
+        voxels = voxel_downsample(points_bin, steps.voxel_m, colors, view_ids)
     counts["voxel"] = len(voxels.points)
 
     with clock.stage("outliers"):
         keep = statistical_outlier_mask(
-            voxels.points, config.outlier_neighbors, config.outlier_std_ratio
+            voxels.points, steps.outlier_neighbors, steps.outlier_std_ratio
         )
         points_bin, colors = voxels.points[keep], voxels.colors[keep]
         view_ids = voxels.view_ids[keep]
@@ -194,7 +190,7 @@ def preprocess(scene: Scene, config: PipelineConfig | None = None) -> Preprocess
             [transform_points(T_bin_world, v.T_world_camera[:3, 3][None])[0] for v in scene.views]
         )
         normals = estimate_normals(
-            points_bin, config.normal_radius_m, viewpoints=cameras_bin[view_ids]
+            points_bin, steps.normal_radius_m, steps.normal_cell_m, cameras_bin[view_ids]
         )
 
     with clock.stage("sample"):

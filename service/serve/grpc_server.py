@@ -1,7 +1,8 @@
 """The gRPC interface (graspd.v1, proto/graspd/v1/graspd.proto): Detect, DetectStream, the
 standard health service and server reflection. Requests are validated by the same pydantic
-schemas as HTTP ones (service.api.proto_convert); errors map to status codes by kind
-(service.core.errors.GRPC_STATUS)."""
+schemas as HTTP ones (service.api.proto_convert). An error answers its kind's status code
+(service.core.errors.ErrorKind), details "KIND: message", and the kind in the trailing
+metadata `graspd-error-kind`; in a stream, a result carrying the error."""
 
 from __future__ import annotations
 
@@ -9,24 +10,27 @@ import logging
 import time
 from collections.abc import Iterator
 from concurrent import futures
-from typing import TYPE_CHECKING
 
 import grpc
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection
 
+from service.api.headers import API_KEY_METADATA, ERROR_KIND_METADATA
 from service.api.pb.graspd.v1 import graspd_pb2, graspd_pb2_grpc
 from service.api.proto_convert import from_proto, to_proto
 from service.api.schemas import DetectRequest, DetectResponse
-from service.core.errors import GRPC_STATUS, BusyError, DeadlineExceededError, GraspdError
-
-if TYPE_CHECKING:
-    from service.serve.servers import GraspService
+from service.core.errors import BusyError, DeadlineExceededError, ErrorKind, GraspdError
+from service.serve.grasp_service import GraspService
 
 log = logging.getLogger("graspd.grpc")
 
 SERVICE_NAME = graspd_pb2.DESCRIPTOR.services_by_name["Graspd"].full_name
-API_KEY_METADATA = "x-api-key"
+
+
+def abort(context: grpc.ServicerContext, kind: ErrorKind, message: str) -> None:
+    """End the call with the status code of `kind` and the kind in the trailing metadata."""
+    context.set_trailing_metadata(((ERROR_KIND_METADATA, kind.value),))
+    context.abort(getattr(grpc.StatusCode, kind.grpc_code), f"{kind.value}: {message}")
 
 
 class _Servicer(graspd_pb2_grpc.GraspdServicer):
@@ -62,8 +66,7 @@ class _Servicer(graspd_pb2_grpc.GraspdServicer):
         try:
             return to_proto(self._run(request, context, "grpc"), graspd_pb2.DetectResponse)
         except GraspdError as exc:
-            kind = exc.kind if exc.kind in GRPC_STATUS else "internal"
-            context.abort(getattr(grpc.StatusCode, GRPC_STATUS[kind]), f"{kind}: {exc}")
+            abort(context, exc.kind, str(exc))
 
     def DetectStream(  # noqa: N802 (the proto's method name)
         self, request_iterator, context
@@ -74,7 +77,7 @@ class _Servicer(graspd_pb2_grpc.GraspdServicer):
             except GraspdError as exc:
                 yield graspd_pb2.StreamResult(
                     request_id=message.request_id,
-                    error=graspd_pb2.Error(kind=exc.kind, message=str(exc)),
+                    error=graspd_pb2.Error(kind=exc.kind.value, message=str(exc)),
                 )
                 continue
             yield graspd_pb2.StreamResult(
@@ -97,9 +100,10 @@ class _ApiKey(grpc.ServerInterceptor):
             return continuation(handler_call_details)
 
         def refuse(_request, context):
-            context.abort(
-                grpc.StatusCode.UNAUTHENTICATED,
-                f"unauthenticated: missing or wrong API key (metadata {API_KEY_METADATA})",
+            abort(
+                context,
+                ErrorKind.UNAUTHENTICATED,
+                f"missing or wrong API key (metadata {API_KEY_METADATA})",
             )
 
         if handler_call_details.method.endswith("/DetectStream"):

@@ -1,4 +1,5 @@
-"""`graspd-train`: train a DeepGCN affordance network on a graspd-data dataset."""
+"""`graspd-train`: train a DeepGCN affordance network on a graspd-data dataset. Its settings are
+TrainConfig's fields (training.gcn.train_config): each is a flag and a GRASPD_TRAIN_* variable."""
 
 from __future__ import annotations
 
@@ -6,10 +7,18 @@ import argparse
 import sys
 from pathlib import Path
 
-from pydantic import ValidationError
+from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from service.core.errors import describe_validation_error
+from service.cli.options import OptionError, add_settings_flags, settings_from_flags
+from service.core.errors import EXIT_REFUSED
 from training.cli.workers import add_workers_option
+from training.gcn.train_config import TrainConfig
+
+
+class TrainSettings(BaseSettings, TrainConfig):
+    """TrainConfig from flags, then GRASPD_TRAIN_* variables, then its defaults."""
+
+    model_config = SettingsConfigDict(env_prefix="GRASPD_TRAIN_", extra="forbid")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -17,64 +26,31 @@ def build_parser() -> argparse.ArgumentParser:
         prog="graspd-train",
         description="Train the suction or gripper network on the train split of a graspd-data "
         "folder (scenes preprocessed by the service's pipeline once, cached under DATA/cache). "
-        "Adam (lr 1e-3, beta1 0.9), step decay x0.5, a fresh point sample every step, neutral "
-        "at zero loss, random rotation about z for suction only. Writes OUT/checkpoint.pt, "
+        "Adam, step decay, a fresh point sample every step, neutral at zero loss, random "
+        "rotation about z for suction only, as the paper. Writes OUT/checkpoint.pt, "
         "OUT/metrics.csv (loss per step) and OUT/config.json; run again with the same "
-        "settings to resume.",
+        "settings to resume. Every option can also be set by the environment variable named in "
+        "its help; a flag wins over the variable.",
     )
-    parser.add_argument("effector", choices=["suction", "gripper"])
+    parser.add_argument("effector", choices=["suction", "gripper"], help="the network to train")
     parser.add_argument("--data", type=Path, required=True, help="dataset folder")
     parser.add_argument("--out", type=Path, required=True, help="run folder")
-    parser.add_argument(
-        "--variant",
-        choices=["paper", "fast"],
-        default="fast",
-        help="graph: paper = dynamic feature-space k-NN, fast = one xyz graph",
-    )
-    parser.add_argument(
-        "--head",
-        choices=["per-rotation", "multi-angle"],
-        default="per-rotation",
-        help="gripper: per-rotation = the paper's pass per rotated cloud (default); "
-        "multi-angle = one pass predicting all 16 angles",
-    )
-    parser.add_argument("--steps", type=int, default=1000, help="total steps (default 1000)")
-    parser.add_argument("--batch", type=int, help="clouds per step (default 2 suction, 6 gripper)")
-    parser.add_argument("--points", type=int, default=8192, help="points per cloud (8192)")
-    parser.add_argument(
-        "--decay-every",
-        type=int,
-        help="halve the learning rate every N steps (20000 suction, 50000 gripper)",
-    )
-    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
-    parser.add_argument("--checkpoint-every", type=int, default=100, help="steps (default 100)")
+    add_settings_flags(parser, TrainSettings, skip=("effector",))
     add_workers_option(parser, "preprocessing")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from training.gcn.train_gcn import TrainConfig, train
+    from training.gcn.train_gcn import train
 
     try:
-        config = TrainConfig(
-            effector=args.effector,
-            variant=args.variant,
-            head=args.head,
-            steps=args.steps,
-            batch=args.batch,
-            points=args.points,
-            decay_every=args.decay_every,
-            seed=args.seed,
-            checkpoint_every=args.checkpoint_every,
-        )
+        settings = settings_from_flags(TrainSettings, args)
+        config = TrainConfig.model_validate(settings.model_dump())
         last = train(args.data, args.out, config, args.workers)
-    except ValidationError as exc:
-        print(f"graspd-train: {describe_validation_error(exc)}", file=sys.stderr)
-        return 2
-    except ValueError as exc:
+    except (OptionError, ValueError) as exc:
         print(f"graspd-train: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_REFUSED
     print(
         f"step {last['step']}: loss {last['loss']}, {last['seconds']} s of training; "
         f"{args.out / 'checkpoint.pt'}"

@@ -1,8 +1,11 @@
 """Labelled scenes preprocessed once: the service's pipeline output and the per-point labels,
-kept as .npz under DIR/cache so that training steps and evaluation runs only sample."""
+kept as .npz under DIR/cache so that training steps and evaluation runs only sample. A file is
+keyed by the settings that shape it and by the source of the code that made it, so neither a
+changed setting nor a changed line of that code can serve stale clouds or labels."""
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import multiprocessing
 from dataclasses import dataclass
@@ -11,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from service.core.config import PipelineConfig
+from service.core.version import source_digest
 from service.perception.pipeline import preprocess
 from training.data.labelled_scene import load_labelled_scene, point_labels
 from training.progress import Progress
@@ -34,8 +38,25 @@ class CachedScene:
     """(16, N) uint8 classes."""
 
 
+CACHED_CODE = (
+    "service.core",
+    "service.perception",
+    "service.grasping.gripper_angles",
+    "training.data",
+)
+"""The code a cached scene is made by: scene reading, the pipeline, the labels and the cache."""
+
+
+@functools.cache
+def _code_digest() -> str:
+    return source_digest(*CACHED_CODE)
+
+
 def _key(config: PipelineConfig) -> str:
-    return hashlib.sha256(config.model_dump_json().encode()).hexdigest()[:12]
+    """The settings that shape the cached cloud (not the sampling: the cache holds every point)
+    and the code that made it."""
+    shaping = config.model_dump_json(exclude={"num_points", "seed"})
+    return hashlib.sha256(f"{shaping}|{_code_digest()}".encode()).hexdigest()[:12]
 
 
 def cache_path(cache_dir: Path, folder: Path, config: PipelineConfig) -> Path:

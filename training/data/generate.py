@@ -8,7 +8,6 @@ import json
 import multiprocessing
 import os
 import shutil
-import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,15 +15,15 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from service import __version__
 from service.core.config import EndEffectorConfig
 from service.core.geometry import invert, make_transform, rotation_z
 from service.core.scene import Scene, View, write_scene
+from service.core.version import code_version
 from service.perception.heightmap import HeightmapGrid
 from training.data.annotation_tools import write_pat
 from training.data.auto_labels import BinTop, PartStatus, gripper_lines, suction_mask
+from training.data.dataset import MANIFEST_FILE
 from training.data.labelled_scene import (
-    MANIFEST_FILE,
     GripperLabels,
     LabelsSpec,
     SuctionLabels,
@@ -240,28 +239,6 @@ def part_status(parts: list[Part], settled: Settled) -> PartStatus:
     """Masses and which parts carry another one (more than 1 g of load)."""
     pinned = settled.supports.any(axis=1) & (settled.load_n > 0.01)
     return PartStatus(np.array([p.mass_kg for p in parts]), pinned)
-
-
-def code_version() -> str:
-    """Package version plus the git commit when run from a checkout (".dirty": uncommitted
-    changes to tracked files)."""
-
-    def git(*args: str) -> str:
-        return subprocess.run(
-            ["git", *args],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            cwd=Path(__file__).parent,
-            check=True,
-        ).stdout.strip()
-
-    try:
-        commit = git("rev-parse", "--short", "HEAD")
-        dirty = git("status", "--porcelain", "--untracked-files=no")
-    except (OSError, subprocess.SubprocessError):
-        return __version__
-    return f"{__version__}+{commit}{'.dirty' if dirty else ''}"
 
 
 def split_of(parts: str, count: int, base_seed: int, test_fraction: float) -> list[str]:

@@ -24,7 +24,7 @@ from PIL import Image
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from service.core.config import EndEffectorConfig
-from service.core.errors import GraspdError, describe_validation_error
+from service.core.errors import describe_validation_error
 from service.core.geometry import invert, is_rigid, transform_points
 from service.core.scene import Scene, encode_depth_png, load_scene
 from service.perception.heightmap import HeightmapGrid, fill_holes, heightmap
@@ -46,8 +46,6 @@ from training.data.labels_3d import (
 )
 
 LABELS_FILE = "labels.json"
-MANIFEST_FILE = "manifest.json"
-"""A dataset folder's record of its scenes, seeds, splits and generator settings."""
 HEIGHTMAP_IMAGE = "heightmap.png"
 HEIGHTMAP_DEPTH = "heightmap.depth.png"
 VIA_FILE = "gripper_via.json"
@@ -112,16 +110,6 @@ class LabelledScene:
     gripper_lines: list[GripperLine]
     """In the bin frame of spec.gripper.T_world_bin."""
     folder: Path
-
-
-def dataset_end_effectors(data: Path) -> EndEffectorConfig:
-    """The end effectors a dataset folder was annotated for (its manifest's generator)."""
-    manifest = data / MANIFEST_FILE
-    if not manifest.exists():
-        raise GraspdError(f"{manifest}: no such file; --data must be a graspd-data folder")
-    return EndEffectorConfig.model_validate(
-        json.loads(manifest.read_text())["generator"]["end_effectors"]
-    )
 
 
 def read_labels_spec(folder: str | Path) -> LabelsSpec:

@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 
 from service.core.geometry import project
 from service.core.scene import View
-from service.grasping.grasp_geometry import GRIPPER_ANGLES, angle_index
+from service.grasping.gripper_angles import GRIPPER_ANGLES, angle_index
 from service.perception.heightmap import HeightmapGrid
 from training.data.annotation_tools import BAD, GOOD, NEUTRAL, AnnotationError, PixelLine
 

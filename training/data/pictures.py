@@ -7,7 +7,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from service.core.geometry import make_transform
-from service.grasping.grasp_geometry import GRIPPER_ANGLES, gripper_angle_rad, rotate_for_angle
+from service.grasping.gripper_angles import GRIPPER_ANGLES, gripper_angle_rad, rotate_for_angle
 from training.data.annotation_tools import BAD, GOOD, PixelLine
 from training.sim.parts import Part
 from training.sim.render import NO_NOISE, cast_pinhole, ground_mesh, look_at, part_mesh, sensor_view
@@ -27,7 +27,7 @@ def suction_overlay(color: np.ndarray, mask: np.ndarray) -> np.ndarray:
 def gripper_overlay(image: np.ndarray, lines: list[PixelLine], scale: int = 3) -> np.ndarray:
     """Lines on the heightmap image, good green and bad blue, each with its angle index
     (paper Fig. 4b / 7). The image is enlarged `scale` times so short lines stay visible."""
-    from service.grasping.grasp_geometry import angle_index
+    from service.grasping.gripper_angles import angle_index
 
     big = Image.fromarray(image).resize(
         (image.shape[1] * scale, image.shape[0] * scale), Image.NEAREST
@@ -143,48 +143,3 @@ def contact_sheet(sets: dict[str, tuple[Part, ...]], columns: int = 8) -> np.nda
         ]
         blocks += [np.asarray(heading), *rows]
     return np.concatenate(blocks, axis=0)
-
-
-def line_chart(
-    series: dict[str, tuple[list[float], list[float]]],
-    title: str,
-    x_label: str,
-    y_label: str,
-    size: tuple[int, int] = (640, 420),
-) -> np.ndarray:
-    """A plain line chart (x, y per named series), y from 0 to 1, like the paper's precision
-    plots; NaN points are left out."""
-    width, height = size
-    left, right, top, bottom = 60, 20, 36, 56
-    image = Image.new("RGB", size, (255, 255, 255))
-    draw = ImageDraw.Draw(image)
-    font = ImageFont.load_default()
-    xs_all = [x for xs, _ in series.values() for x in xs]
-    x0, x1 = min(xs_all), max(xs_all)
-
-    def at(x: float, y: float) -> tuple[float, float]:
-        fx = (x - x0) / (x1 - x0) if x1 > x0 else 0.5
-        return left + fx * (width - left - right), top + (1 - y) * (height - top - bottom)
-
-    for tick in np.linspace(0, 1, 6):
-        _, py = at(x0, tick)
-        draw.line([(left, py), (width - right, py)], fill=(225, 225, 225))
-        draw.text((left - 30, py - 5), f"{tick:.1f}", fill=(0, 0, 0), font=font)
-    for x in sorted(set(xs_all)):
-        px, _ = at(x, 0)
-        draw.line([(px, height - bottom), (px, height - bottom + 4)], fill=(0, 0, 0))
-        draw.text((px - 6, height - bottom + 8), f"{x:g}", fill=(0, 0, 0), font=font)
-    draw.rectangle([left, top, width - right, height - bottom], outline=(0, 0, 0))
-    draw.text((left, 10), title, fill=(0, 0, 0), font=font)
-    draw.text((width // 2 - 60, height - 24), x_label, fill=(0, 0, 0), font=font)
-    draw.text((6, top - 16), y_label, fill=(0, 0, 0), font=font)
-    palette = [(30, 110, 220), (220, 80, 30), (40, 160, 70), (150, 60, 190), (120, 120, 120)]
-    for i, (name, (xs, ys)) in enumerate(series.items()):
-        color = palette[i % len(palette)]
-        points = [at(x, y) for x, y in zip(xs, ys, strict=True) if np.isfinite(y)]
-        if len(points) > 1:
-            draw.line(points, fill=color, width=2)
-        for px, py in points:
-            draw.ellipse([px - 3, py - 3, px + 3, py + 3], fill=color)
-        draw.text((width - right - 170, top + 8 + 14 * i), f"-- {name}", fill=color, font=font)
-    return np.asarray(image)

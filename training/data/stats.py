@@ -8,32 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from training.data.annotation_tools import BAD, GOOD, NEUTRAL
-from training.data.labelled_scene import LABELS_FILE, MANIFEST_FILE, load_labelled_scene
-
-
-def scene_folders(root: Path) -> list[tuple[Path, str]]:
-    """(folder, split) of every labelled scene under `root`, in manifest order when there is one."""
-    manifest = root / MANIFEST_FILE
-    if manifest.exists():
-        content = json.loads(manifest.read_text())
-        found = []
-        for parts in content["sets"].values():
-            for s in parts["scenes"]:
-                folder = root / "scenes" / s["id"]
-                if (folder / LABELS_FILE).exists():
-                    found.append((folder, s["split"]))
-        return found
-    if (root / LABELS_FILE).exists():
-        return [(root, "-")]
-    return [(p.parent, "-") for p in sorted(root.glob("**/" + LABELS_FILE))]
-
-
-def folders_by_split(root: Path) -> dict[str, list[Path]]:
-    """The labelled scene folders under `root` grouped by split (train, test1, test2, ...)."""
-    groups: dict[str, list[Path]] = {}
-    for folder, split in scene_folders(root):
-        groups.setdefault(split, []).append(folder)
-    return groups
+from training.data.dataset import scene_folders
+from training.data.labelled_scene import load_labelled_scene
 
 
 def dataset_stats(root: Path) -> dict:

@@ -1,19 +1,24 @@
 """Evaluation as the paper (Sec. 3.4): each method scores a fresh random sample of each test
 scene's points, several runs with different samplings, precision pooled over the test set,
-mean and standard deviation over runs. A method is a scorer: (scene, sample) -> scores."""
+mean and standard deviation over runs. A method is a scorer, (scene, sample) -> scores, and
+the preprocessing its scenes are cached with (a network's own, from its run or card)."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from service.core.config import EndEffectorConfig
+from service.core.config import EndEffectorConfig, PipelineConfig, PreprocessConfig
+from service.core.errors import GraspdError
 from service.grasping.baseline import gripper_scores, suction_scores
 from service.grasping.inference import AffordanceModel, network_input
 from service.perception.pipeline import sample_indices
-from training.data.cache import CachedScene
+from training.data.cache import CachedScene, cached_scenes
+from training.data.dataset import folders_by_split
 from training.eval.precision import Precision, mean_std
 from training.progress import Progress
 
@@ -21,21 +26,71 @@ Scorer = Callable[[CachedScene, np.ndarray], np.ndarray]
 """Suction: (M,) scores of the sampled points; gripper: (16, M)."""
 
 
-def baseline_scorer(effector: str, end_effectors: EndEffectorConfig) -> Scorer:
+@dataclass(frozen=True)
+class Method:
+    """One way of scoring an end effector's points, and the preprocessing it reads."""
+
+    effector: str
+    scorer: Scorer
+    preprocess: PreprocessConfig = field(default_factory=PreprocessConfig)
+
+
+def baseline_method(effector: str, end_effectors: EndEffectorConfig) -> Method:
     """The non-learned scorer of the service (flatness / height peak with clearance)."""
     if effector == "suction":
-        return lambda s, idx: suction_scores(
-            s.points_bin, s.normals_bin, idx, end_effectors.suction
+        return Method(
+            effector,
+            lambda s, idx: suction_scores(s.points_bin, s.normals_bin, idx, end_effectors.suction),
         )
-    return lambda s, idx: gripper_scores(s.points_bin, idx, s.bin_size_m, end_effectors.gripper)
+    return Method(
+        effector,
+        lambda s, idx: gripper_scores(s.points_bin, idx, s.bin_size_m, end_effectors.gripper),
+    )
+
+
+def run_method(run: Path) -> Method:
+    """A training run folder's network in torch: the function its ONNX export computes
+    (`training.gcn.onnx_export.Affordance`), on the service's network input and the run's
+    preprocessing. The paper variant's 16 gripper rotations go 4 at a time (their
+    feature-space distances are 16 x N x N)."""
+    import torch
+
+    from service.grasping.inference import default_features
+    from training.gcn.onnx_export import Affordance
+    from training.gcn.train_gcn import load_model
+
+    model, config = load_model(run)
+    network = Affordance(model, share_graph=config.effector == "gripper")
+    features = default_features(config.effector)
+
+    def score(scene: CachedScene, sample: np.ndarray) -> np.ndarray:
+        cloud = scene.points_bin[sample], scene.colors[sample], scene.normals_bin[sample]
+        x = torch.from_numpy(network_input(config.effector, config.head, features, *cloud))
+        with torch.no_grad():
+            if config.variant == "paper" and len(x) > 1:
+                out = torch.cat([network(chunk) for chunk in x.split(4)])
+            else:
+                out = network(x)
+        return out[0].numpy() if config.effector == "suction" else out.numpy()
+
+    return Method(config.effector, score, config.preprocess)
+
+
+def onnx_method(model: AffordanceModel, preprocess: PreprocessConfig) -> Method:
+    """A shipped network through onnxruntime, exactly as the service runs it."""
+    return Method(
+        model.effector,
+        lambda s, idx: model.scores(s.points_bin[idx], s.colors[idx], s.normals_bin[idx]),
+        preprocess,
+    )
 
 
 def evaluate(
     scenes: list[CachedScene],
     effector: str,
     scorer: Scorer,
-    runs: int = 5,
-    num_points: int = 8192,
+    runs: int,
+    num_points: int,
 ) -> dict:
     """Precision figures (mean +- std over `runs` samplings) of one method on one test set."""
     summaries = []
@@ -60,32 +115,24 @@ def evaluate(
     return mean_std(summaries)
 
 
-def model_scorer(run: Path) -> tuple[str, Scorer]:
-    """The end effector of a training run folder and a scorer from its network in torch: the
-    function its ONNX export computes (`training.gcn.onnx_export.Affordance`), on the
-    service's network input. The paper variant's 16 gripper rotations go 4 at a time (their
-    feature-space distances are 16 x N x N)."""
-    import torch
-
-    from training.gcn.onnx_export import Affordance
-    from training.gcn.train_gcn import load_model
-
-    model, config = load_model(run)
-    network = Affordance(model, share_graph=config.effector == "gripper")
-
-    def score(scene: CachedScene, sample: np.ndarray) -> np.ndarray:
-        cloud = scene.points_bin[sample], scene.colors[sample], scene.normals_bin[sample]
-        x = torch.from_numpy(network_input(config.effector, config.head, *cloud))
-        with torch.no_grad():
-            if config.variant == "paper" and len(x) > 1:
-                out = torch.cat([network(chunk) for chunk in x.split(4)])
-            else:
-                out = network(x)
-        return out[0].numpy() if config.effector == "suction" else out.numpy()
-
-    return config.effector, score
-
-
-def onnx_scorer(model: AffordanceModel) -> Scorer:
-    """A shipped network through onnxruntime, exactly as the service runs it."""
-    return lambda s, idx: model.scores(s.points_bin[idx], s.colors[idx], s.normals_bin[idx])
+def evaluate_on_splits(
+    data: Path,
+    method: Method,
+    splits: list[str],
+    runs: int,
+    num_points: int,
+    workers: int = 1,
+) -> dict[str, dict]:
+    """`evaluate` of a method on each test split of a dataset folder, its scenes preprocessed
+    (once, cached under DATA/cache) with the method's preprocessing; each with its seconds."""
+    by_split = folders_by_split(data)
+    figures = {}
+    for split in splits:
+        if not by_split.get(split):
+            raise GraspdError(f"{data}: no {split} scenes")
+        pipeline = PipelineConfig(preprocess=method.preprocess)
+        scenes = cached_scenes(by_split[split], data / "cache", pipeline, workers)
+        start = time.perf_counter()
+        figures[split] = evaluate(scenes, method.effector, method.scorer, runs, num_points)
+        figures[split]["seconds"] = time.perf_counter() - start
+    return figures

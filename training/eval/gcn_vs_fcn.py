@@ -1,30 +1,28 @@
-"""`graspd-eval benchmark`: the paper's comparison, reproducible by one command. For each end
+"""The paper's benchmark (`graspd-eval benchmark`), reproducible by one command. For each end
 effector and test set: the non-learned baseline, the GCNs (from their model cards: the figures
 graspd-export measured on the ONNX files) and the two-stream FCN (trained here unless its run
-folder already holds one), with the same metric code; then docs/benchmark.md with the tables,
+folder already holds one), with the same metric code; then OUT/gcn-vs-fcn.md with the tables,
 the precision curves, example overlays and who wins by how much, next to the paper's claim."""
 
 from __future__ import annotations
 
-import argparse
 import json
+import os
 import platform
-import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from PIL import Image
 
-from service.core.config import PipelineConfig
 from service.core.geometry import project, transform_points
 from service.grasping.inference import AffordanceModel
-from service.grasping.model_card import load_card
+from service.grasping.model_card import load_card, pipeline_for
 from service.perception.pipeline import preprocess
-from training.data.cache import cached_scenes
-from training.data.labelled_scene import dataset_end_effectors, load_labelled_scene
-from training.data.pictures import line_chart
-from training.data.stats import folders_by_split
-from training.eval.evaluate import baseline_scorer, evaluate
+from training.data.dataset import SPLIT_NAMES, dataset_end_effectors, folders_by_split
+from training.data.labelled_scene import load_labelled_scene
+from training.eval.charts import line_chart
+from training.eval.evaluate import baseline_method, evaluate_on_splits
 from training.eval.precision import TOP_PERCENT
 from training.fcn.train_fcn import (
     FcnConfig,
@@ -36,7 +34,6 @@ from training.fcn.train_fcn import (
     train_fcn,
 )
 
-SPLITS = {"test1": "Test 1 (known parts)", "test2": "Test 2 (novel parts)"}
 PAPER_CLAIM = {
     ("suction", "test1"): "GCN ahead of FCN on top-1 by 1.8 points",
     ("gripper", "test1"): "GCN ahead of FCN on top-1 by 1.7 points",
@@ -45,49 +42,26 @@ PAPER_CLAIM = {
 }
 
 
-def add_parser(sub) -> None:
-    p = sub.add_parser(
-        "benchmark",
-        help="GCN vs FCN vs baseline on Test 1 and Test 2, written to docs/benchmark.md",
-        description=__doc__,
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
-    p.add_argument("--data", type=Path, required=True, help="dataset folder (manifest.json)")
-    p.add_argument(
-        "--gcn",
-        type=Path,
-        nargs="+",
-        default=[Path("models/suction.json"), Path("models/gripper.json")],
-        help="model cards of the GCNs to compare (default: the shipped ones)",
-    )
-    p.add_argument(
-        "--fcn",
-        type=Path,
-        default=Path("runs/fcn"),
-        help="parent of the FCN run folders (EFFECTOR-rDEPTH)",
-    )
-    p.add_argument(
-        "--fcn-depth",
-        type=int,
-        choices=[18, 50, 101],
-        default=18,
-        help="ResNet depth of the FCN trunks (paper: 101; 18 fits CPU time)",
-    )
-    p.add_argument(
-        "--fcn-steps",
-        type=int,
-        nargs=2,
-        default=[5000, 20000],
-        metavar=("SUCTION", "GRIPPER"),
-        help="FCN training steps when its run folder holds none (paper: 5000 and 20000)",
-    )
-    p.add_argument("--runs", type=int, default=5, help="samplings for the baseline (default 5)")
-    p.add_argument("--points", type=int, default=2048, help="points sampled for the baseline")
-    p.add_argument("--out", type=Path, default=Path("docs"), help="folder of benchmark.md")
-    p.set_defaults(run=run)
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    """One benchmark run (graspd-eval benchmark's flags say what each is and its default)."""
+
+    data: Path
+    gcn: list[Path]
+    fcn: Path
+    fcn_depth: int
+    fcn_steps: tuple[int, int]
+    runs: int
+    points: int
+    out: Path
 
 
-def run(args: argparse.Namespace) -> int:
+REPORT = "gcn-vs-fcn"
+"""Stem of the report's files: OUT/gcn-vs-fcn.md, .json and OUT/img/gcn-vs-fcn-*."""
+
+
+def run_benchmark(args: BenchmarkConfig) -> Path:
+    """Train the FCNs that are missing, score every method, write the report; its path."""
     end_effectors = dataset_end_effectors(args.data)
     by_split = folders_by_split(args.data)
     results: dict = {"hardware": platform.processor() or platform.machine(), "methods": {}}
@@ -109,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
                 "wall_time_s": summary["wall_time_s"],
                 "hardware": summary["hardware"],
             },
-            **{s: evaluate_fcn(run_dir, by_split[s]) for s in SPLITS},
+            **{s: evaluate_fcn(run_dir, by_split[s]) for s in SPLIT_NAMES},
         }
         for path in args.gcn:
             card = load_card(path)
@@ -123,19 +97,14 @@ def run(args: argparse.Namespace) -> int:
                     "wall_time_s": card.training.wall_time_s,
                     "hardware": card.training.hardware,
                 },
-                **{s: getattr(card.evaluation, s).model_dump() for s in SPLITS},
+                **{s: getattr(card.evaluation, s).model_dump() for s in SPLIT_NAMES},
             }
-        baseline = baseline_scorer(effector, end_effectors)
+        baseline = baseline_method(effector, end_effectors)
         methods["non-learned baseline"] = {
             "unit": f"points ({args.points} sampled, {args.runs} runs)",
             "training": None,
+            **evaluate_on_splits(args.data, baseline, list(SPLIT_NAMES), args.runs, args.points),
         }
-        for s in SPLITS:
-            scenes = cached_scenes(by_split[s], args.data / "cache", PipelineConfig())
-            start = time.perf_counter()
-            figures = evaluate(scenes, effector, baseline, args.runs, args.points)
-            figures["seconds"] = time.perf_counter() - start
-            methods["non-learned baseline"][s] = figures
     results["trunks"] = {
         effector: {
             depth: step_seconds(FcnConfig(effector=effector, depth=depth), by_split["train"])
@@ -144,15 +113,15 @@ def run(args: argparse.Namespace) -> int:
         for effector in ("suction", "gripper")
     }
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "benchmark.json").write_text(json.dumps(results, indent=2) + "\n")
+    (args.out / f"{REPORT}.json").write_text(json.dumps(results, indent=2) + "\n")
     images = args.out / "img"
     images.mkdir(exist_ok=True)
     write_plots(results, images)
     example = by_split["test1"][0]
     write_overlays(example, args.fcn, args.fcn_depth, args.gcn, images)
-    (args.out / "benchmark.md").write_text(report(results, example.name, args))
-    print(f"wrote {args.out / 'benchmark.md'}")
-    return 0
+    path = args.out / f"{REPORT}.md"
+    path.write_text(report(results, example.name, args))
+    return path
 
 
 def verdicts(results: dict) -> list[str]:
@@ -160,14 +129,15 @@ def verdicts(results: dict) -> list[str]:
     best GCN and the FCN compare, next to the paper's claim."""
     lines = []
     for effector, methods in results["methods"].items():
-        for split in SPLITS:
+        for split in SPLIT_NAMES:
             top1 = {m: f[split]["top1"]["mean"] for m, f in methods.items()}
             ranked = sorted(top1, key=lambda m: -np.nan_to_num(top1[m], nan=-1))
             best, second = ranked[0], ranked[1]
             gcn = max((m for m in top1 if m.startswith("GCN")), key=lambda m: top1[m], default=None)
             fcn = next(m for m in top1 if m.startswith("FCN"))
             text = (
-                f"- **{effector}, {SPLITS[split]}**: {best} leads on top-1 with {top1[best]:.3f}, "
+                f"- **{effector}, {SPLIT_NAMES[split]}**: {best} leads on top-1 with "
+                f"{top1[best]:.3f}, "
                 f"{100 * (top1[best] - top1[second]):.1f} points ahead of {second}."
             )
             if gcn is not None:
@@ -179,14 +149,16 @@ def verdicts(results: dict) -> list[str]:
     return lines
 
 
-def report(results: dict, example: str, args: argparse.Namespace) -> str:
+def report(results: dict, example: str, args: BenchmarkConfig) -> str:
     lines = [
         "# The paper's benchmark: GCN vs FCN vs the non-learned baseline",
         "",
-        f"Reproduce: `graspd-eval benchmark --data {args.data} --fcn {args.fcn} --fcn-steps "
+        f"Reproduce (from the repository's folder): `graspd-eval benchmark --data "
+        f"{_relative(args.data)} --fcn {_relative(args.fcn)} --fcn-steps "
         f"{args.fcn_steps[0]} {args.fcn_steps[1]} --fcn-depth {args.fcn_depth} --gcn "
-        + " ".join(str(c) for c in args.gcn)
-        + f" --runs {args.runs} --points {args.points}` (the FCN runs are reused when their "
+        + " ".join(_relative(c) for c in args.gcn)
+        + f" --runs {args.runs} --points {args.points} --out {_relative(args.out)}` (the FCN "
+        "runs are reused when their "
         "folders exist; the GCN cards come from `graspd-export`). Precision as the paper's "
         "Sec. 3.4: "
         "top-1 of each scene (each rotation for the gripper), top-1 % = the 99th percentile, "
@@ -241,17 +213,17 @@ def report(results: dict, example: str, args: argparse.Namespace) -> str:
         ]
         for name, m in methods.items():
             t = m["training"]
-            cells = [_pm(m[s][key]) for s in SPLITS for key in ("top1", "top1_percent")]
+            cells = [_pm(m[s][key]) for s in SPLIT_NAMES for key in ("top1", "top1_percent")]
             train = ["-", "-", "-"] if t is None else [
                 str(t["steps"]), f"{t['wall_time_s'] / 60:.1f} min", t["hardware"]
             ]  # fmt: skip
             lines.append(f"| {name} | {m['unit']} | " + " | ".join(cells + train) + " |")
         lines += [
             "",
-            f"![precision curves, {effector}, Test 1](img/benchmark-{effector}-test1.png)",
-            f"![precision curves, {effector}, Test 2](img/benchmark-{effector}-test2.png)",
+            f"![precision curves, {effector}, Test 1](img/{REPORT}-{effector}-test1.png)",
+            f"![precision curves, {effector}, Test 2](img/{REPORT}-{effector}-test2.png)",
             "",
-            f"![example, {effector}](img/benchmark-{effector}-example.jpg)",
+            f"![example, {effector}](img/{REPORT}-{effector}-example.jpg)",
             "",
             f"*Scene {example} (Test 1): FCN probability of a good grasp (left, bright = high) and "
             f"the GCN's scores on the sampled points (right).*",
@@ -261,10 +233,10 @@ def report(results: dict, example: str, args: argparse.Namespace) -> str:
 
 
 def write_plots(results: dict, folder: Path) -> None:
-    """benchmark-EFFECTOR-SPLIT.png: precision of the best p %, every method (the paper's
+    """gcn-vs-fcn-EFFECTOR-SPLIT.png: precision of the best p %, every method (the paper's
     Figs. 11, 13, 16 and 18)."""
     for effector, methods in results["methods"].items():
-        for split, title in SPLITS.items():
+        for split, title in SPLIT_NAMES.items():
             series = {
                 name: (list(TOP_PERCENT), [m[split]["curve"][str(p)]["mean"] for p in TOP_PERCENT])
                 for name, m in methods.items()
@@ -276,13 +248,12 @@ def write_plots(results: dict, folder: Path) -> None:
                 "precision",
                 (760, 480),
             )
-            Image.fromarray(chart).save(folder / f"benchmark-{effector}-{split}.png")
+            Image.fromarray(chart).save(folder / f"{REPORT}-{effector}-{split}.png")
 
 
 def write_overlays(folder: Path, fcn: Path, depth: int, cards: list[Path], out: Path) -> None:
     """Side by side on one Test 1 scene: the FCN's score map and the GCN's point scores."""
     labelled = load_labelled_scene(folder)
-    result = preprocess(labelled.scene, PipelineConfig(num_points=2048))
     for effector in ("suction", "gripper"):
         config, model = load_fcn(fcn / f"{effector}-r{depth}")
         card_path = next((c for c in cards if load_card(c).effector == effector), None)
@@ -300,6 +271,7 @@ def write_overlays(folder: Path, fcn: Path, depth: int, cards: list[Path], out: 
         if card_path is not None:
             card = load_card(card_path)
             network = AffordanceModel.from_card(card, card_path.parent)
+            result = preprocess(labelled.scene, pipeline_for({effector: card}))
             i = result.sample
             s = network.scores(result.points_bin[i], result.colors[i], result.normals_bin[i])
             s = s if s.ndim == 1 else s.max(axis=0)
@@ -310,7 +282,7 @@ def write_overlays(folder: Path, fcn: Path, depth: int, cards: list[Path], out: 
                 uv = grid.to_pixel(result.points_bin[i][:, :2].astype(float))
             _dots(right, uv, s)
         Image.fromarray(np.concatenate([heat, right], axis=1).astype(np.uint8)).save(
-            out / f"benchmark-{effector}-example.jpg", quality=88
+            out / f"{REPORT}-{effector}-example.jpg", quality=88
         )
 
 
@@ -331,3 +303,9 @@ def _pm(stat: dict) -> str:
     if stat["mean"] is None or not np.isfinite(stat["mean"]):
         return "n/a"
     return f"{stat['mean']:.3f} ± {stat['std']:.3f}"
+
+
+def _relative(path: Path) -> str:
+    """A path as the command was given it, relative to the current folder where it can be, so
+    that the report's command works on another machine."""
+    return os.path.relpath(path) if path.is_absolute() else str(path)

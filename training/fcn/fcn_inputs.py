@@ -20,7 +20,7 @@ from PIL import Image
 from torch.nn import functional as F
 
 from service.core.scene import PNG_DEPTH_UNIT_M, load_scene
-from service.grasping.grasp_geometry import GRIPPER_ANGLES, angle_index
+from service.grasping.gripper_angles import GRIPPER_ANGLES, angle_index
 from training.data.annotation_tools import GOOD, NEUTRAL, PixelLine, read_pat_mask, read_via_lines
 from training.data.labelled_scene import HEIGHTMAP_DEPTH, read_labels_spec
 

@@ -16,7 +16,7 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field
 from torch.nn import functional as F
 
-from service.grasping.grasp_geometry import GRIPPER_ANGLES
+from service.grasping.gripper_angles import GRIPPER_ANGLES
 from training.data.annotation_tools import BAD, GOOD
 from training.eval.precision import Precision, mean_std
 from training.fcn.fcn_inputs import gripper_heightmap, gripper_rotation, suction_image, turn

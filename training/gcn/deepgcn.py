@@ -19,15 +19,11 @@ point, one set per gripper angle): 16 times less computation for the same backbo
 
 from __future__ import annotations
 
-from typing import Literal
-
 import torch
 from torch import nn
 
-from service.grasping.grasp_geometry import GRIPPER_ANGLES
-
-Variant = Literal["paper", "fast"]
-GripperHead = Literal["per-rotation", "multi-angle"]
+from service.grasping.gripper_angles import GRIPPER_ANGLES
+from training.gcn.train_config import GripperHead, Variant
 
 
 def sorted_neighbours(x: torch.Tensor, count: int) -> torch.Tensor:

@@ -10,61 +10,32 @@ import json
 import platform
 import time
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import torch
-from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from service.core.config import PipelineConfig
 from service.core.geometry import rotation_z
-from service.grasping.grasp_geometry import GRIPPER_ANGLES
-from service.grasping.inference import gripper_features, suction_features
+from service.core.version import code_version
+from service.grasping.gripper_angles import GRIPPER_ANGLES
+from service.grasping.inference import (
+    GRIPPER_FEATURES,
+    SUCTION_FEATURES,
+    point_features,
+    rotated_features,
+)
 from service.perception.pipeline import sample_indices
 from training.data.annotation_tools import BAD, GOOD
 from training.data.cache import CachedScene, cached_scenes
-from training.data.generate import code_version
-from training.data.stats import folders_by_split
-from training.gcn.deepgcn import DeepGCN, GripperHead, Variant, gripper_model, suction_model
+from training.data.dataset import folders_by_split
+from training.gcn.deepgcn import DeepGCN, gripper_model, suction_model
+from training.gcn.train_config import TrainConfig
 from training.progress import Progress
 
 CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.csv"
 MODEL_GOOD, MODEL_BAD, MODEL_NEUTRAL = 0, 1, 2
 """Output channels: the affordance is the first (the paper's Eq. 1)."""
-
-
-class TrainConfig(BaseModel):
-    """One training run; defaults are the paper's (its Fig. 10) unless the CPU forces less."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    effector: Literal["suction", "gripper"]
-    variant: Variant = "fast"
-    head: GripperHead = Field(
-        "per-rotation", description="gripper only: per-rotation passes or one multi-angle pass"
-    )
-    steps: int = Field(1000, ge=1)
-    batch: int | None = Field(None, ge=1, description="default: 2 suction, 6 gripper")
-    points: int = Field(8192, ge=16)
-    lr: float = 1e-3
-    beta1: float = 0.9
-    decay_every: int | None = Field(None, ge=1, description="default: 20000 suction, 50000 gripper")
-    decay: float = 0.5
-    seed: int = 0
-    checkpoint_every: int = Field(100, ge=1)
-
-    @model_validator(mode="after")
-    def _head_is_for_the_gripper(self) -> TrainConfig:
-        if self.effector == "suction" and self.head != "per-rotation":
-            raise ValueError("head: multi-angle is a gripper head; suction has one output")
-        return self
-
-    def batch_size(self) -> int:
-        return self.batch or (2 if self.effector == "suction" else 6)
-
-    def decay_steps(self) -> int:
-        return self.decay_every or (20000 if self.effector == "suction" else 50000)
 
 
 def make_model(config: TrainConfig) -> DeepGCN:
@@ -86,11 +57,11 @@ def features(
 ) -> np.ndarray:
     """(M, 9) suction features [xyz, rgb, normal] turned by `angle` about z, or (M, 6) gripper
     features [xyz, rgb] of gripper rotation `rotation`."""
-    xyz, rgb = scene.points_bin[sample], scene.colors[sample]
+    xyz, rgb, normals = scene.points_bin[sample], scene.colors[sample], scene.normals_bin[sample]
     if effector == "suction":
         R = rotation_z(angle)
-        return suction_features(xyz @ R.T, rgb, scene.normals_bin[sample] @ R.T)
-    return gripper_features(xyz, rgb, rotation)
+        return point_features(xyz @ R.T, rgb, normals @ R.T, SUCTION_FEATURES)
+    return rotated_features(xyz, rgb, normals, GRIPPER_FEATURES, rotation)
 
 
 def training_batch(
@@ -126,7 +97,8 @@ def train(data: Path, out: Path, config: TrainConfig, workers: int = 1) -> dict:
     folders = folders_by_split(data).get("train", [])
     if not folders:
         raise ValueError(f"{data}: no train scenes")
-    scenes = cached_scenes(folders, data / "cache", PipelineConfig(), workers)
+    pipeline = PipelineConfig(preprocess=config.preprocess)
+    scenes = cached_scenes(folders, data / "cache", pipeline, workers)
     torch.manual_seed(config.seed)
     model = make_model(config)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr, betas=(config.beta1, 0.999))

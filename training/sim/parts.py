@@ -14,6 +14,7 @@ from functools import cache
 from typing import Literal
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 PrimitiveKind = Literal["box", "cylinder", "sphere", "capsule"]
 
@@ -79,21 +80,13 @@ class Part:
 
 def quat_about(axis: str, angle_rad: float) -> tuple[float, float, float, float]:
     """(w, x, y, z) of a rotation about a part axis."""
-    c, s = np.cos(angle_rad / 2), np.sin(angle_rad / 2)
-    v = {"x": (s, 0.0, 0.0), "y": (0.0, s, 0.0), "z": (0.0, 0.0, s)}[axis]
-    return (float(c), *(float(x) for x in v))
+    q = Rotation.from_euler(axis, angle_rad).as_quat(scalar_first=True)
+    return tuple(float(v) for v in q)
 
 
 def quat_matrix(q: tuple[float, float, float, float]) -> np.ndarray:
     """(3, 3) rotation of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    return Rotation.from_quat(q, scalar_first=True).as_matrix()
 
 
 def _half_extents(p: Primitive) -> np.ndarray:

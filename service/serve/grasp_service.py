@@ -1,0 +1,115 @@
+"""What the HTTP and gRPC interfaces share: the detector, the work queue, metrics, the API key,
+readiness, deadlines and one log line per request."""
+
+from __future__ import annotations
+
+import hmac
+import logging
+import threading
+import time
+from concurrent.futures import Future
+
+from service.api.schemas import DetectOptions, DetectRequest, DetectResponse
+from service.core.errors import ErrorKind, GraspdError
+from service.grasping.detector import Detector
+from service.serve.job_queue import JobQueue
+from service.serve.metrics import Metrics
+from service.serve.settings import ServerSettings
+
+log = logging.getLogger("graspd.server")
+
+
+class GraspService:
+    """What both interfaces share: the detector, the queue, metrics, the key, readiness."""
+
+    def __init__(self, settings: ServerSettings) -> None:
+        self.settings = settings
+        self.metrics = Metrics()
+        self.ready = threading.Event()
+        self.detector = Detector(
+            settings.models,
+            {"suction": settings.suction_scorer, "gripper": settings.gripper_scorer},
+            settings.num_points,
+            threads=settings.threads,
+            device=settings.device,
+        )
+        self.queue = JobQueue(settings.workers, settings.queue)
+
+    def authorized(self, key: str | None) -> bool:
+        """True when no key is configured or `key` is it."""
+        expected = self.settings.api_key
+        return expected is None or (
+            key is not None and hmac.compare_digest(key.encode(), expected.encode())
+        )
+
+    def deadline(self, timeout_s: float | None) -> float:
+        """time.monotonic() deadline of a request that allows `timeout_s` (None: the default)."""
+        limit = self.settings.request_timeout_s
+        return time.monotonic() + (limit if timeout_s is None else min(timeout_s, limit))
+
+    def submit(self, request: DetectRequest, deadline: float) -> Future:
+        """Queue a detection; raises BusyError at once when the queue is full."""
+        future = self.queue.submit(self.detector.detect, request, deadline=deadline)
+        self.metrics.in_flight.set(self.queue.in_flight)
+        future.add_done_callback(lambda _: self.metrics.in_flight.set(self.queue.in_flight))
+        return future
+
+    def record(
+        self,
+        interface: str,
+        request_id: str,
+        started: float,
+        response: DetectResponse | None = None,
+        error: GraspdError | None = None,
+    ) -> None:
+        """Metrics and one log line per request."""
+        seconds = time.perf_counter() - started
+        if response is not None:
+            self.metrics.ok(interface, seconds, response.timings_ms)
+            log.info(
+                "detect",
+                extra={
+                    "interface": interface,
+                    "request_id": response.request_id,
+                    "outcome": "ok",
+                    "grasps": len(response.grasps),
+                    "ms": round(seconds * 1000, 1),
+                },
+            )
+        else:
+            kind = (error.kind if error is not None else ErrorKind.INTERNAL).value
+            self.metrics.error(interface, kind)
+            log.info(
+                "detect",
+                extra={
+                    "interface": interface,
+                    "request_id": request_id,
+                    "outcome": kind,
+                    "error": str(error),
+                    "ms": round(seconds * 1000, 1),
+                },
+            )
+
+    def warm_up(self) -> None:
+        """One detection on the bundled sample scene (first-call costs paid before ready)."""
+        from service.client import load_request
+        from service.core.scene import sample_scene_dir
+
+        if self.settings.warmup:
+            request = load_request(sample_scene_dir(), DetectOptions(), "warm-up")
+            start = time.perf_counter()
+            response = self.detector.detect(request)
+            best = response.grasps[0] if response.grasps else None
+            log.info(
+                "warm-up on the bundled sample scene",
+                extra={
+                    "ms": round((time.perf_counter() - start) * 1000, 1),
+                    "grasps": len(response.grasps),
+                    "best": None
+                    if best is None
+                    else f"{best.end_effector} {best.score:.3f} at "
+                    f"{best.poses.bin.position.model_dump()} (bin frame)",
+                    "scorers": {k: v.model_dump() for k, v in response.scorers.items()},
+                },
+            )
+        self.ready.set()

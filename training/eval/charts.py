@@ -1,0 +1,52 @@
+"""Charts of evaluation figures for people, like the paper's precision plots: arrays in, an RGB
+uint8 array out (save with PIL)."""
+
+from __future__ import annotations
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+
+def line_chart(
+    series: dict[str, tuple[list[float], list[float]]],
+    title: str,
+    x_label: str,
+    y_label: str,
+    size: tuple[int, int] = (640, 420),
+) -> np.ndarray:
+    """A plain line chart (x, y per named series), y from 0 to 1, like the paper's precision
+    plots; NaN points are left out."""
+    width, height = size
+    left, right, top, bottom = 60, 20, 36, 56
+    image = Image.new("RGB", size, (255, 255, 255))
+    draw = ImageDraw.Draw(image)
+    font = ImageFont.load_default()
+    xs_all = [x for xs, _ in series.values() for x in xs]
+    x0, x1 = min(xs_all), max(xs_all)
+
+    def at(x: float, y: float) -> tuple[float, float]:
+        fx = (x - x0) / (x1 - x0) if x1 > x0 else 0.5
+        return left + fx * (width - left - right), top + (1 - y) * (height - top - bottom)
+
+    for tick in np.linspace(0, 1, 6):
+        _, py = at(x0, tick)
+        draw.line([(left, py), (width - right, py)], fill=(225, 225, 225))
+        draw.text((left - 30, py - 5), f"{tick:.1f}", fill=(0, 0, 0), font=font)
+    for x in sorted(set(xs_all)):
+        px, _ = at(x, 0)
+        draw.line([(px, height - bottom), (px, height - bottom + 4)], fill=(0, 0, 0))
+        draw.text((px - 6, height - bottom + 8), f"{x:g}", fill=(0, 0, 0), font=font)
+    draw.rectangle([left, top, width - right, height - bottom], outline=(0, 0, 0))
+    draw.text((left, 10), title, fill=(0, 0, 0), font=font)
+    draw.text((width // 2 - 60, height - 24), x_label, fill=(0, 0, 0), font=font)
+    draw.text((6, top - 16), y_label, fill=(0, 0, 0), font=font)
+    palette = [(30, 110, 220), (220, 80, 30), (40, 160, 70), (150, 60, 190), (120, 120, 120)]
+    for i, (name, (xs, ys)) in enumerate(series.items()):
+        color = palette[i % len(palette)]
+        points = [at(x, y) for x, y in zip(xs, ys, strict=True) if np.isfinite(y)]
+        if len(points) > 1:
+            draw.line(points, fill=color, width=2)
+        for px, py in points:
+            draw.ellipse([px - 3, py - 3, px + 3, py + 3], fill=color)
+        draw.text((width - right - 170, top + 8 + 14 * i), f"-- {name}", fill=color, font=font)
+    return np.asarray(image)

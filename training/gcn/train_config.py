@@ -1,0 +1,63 @@
+"""The settings of one training run (what graspd-train takes as flags), without torch: recorded
+in the run's checkpoint and config.json, and in the model card it is exported with."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from service.core.config import DEFAULT_NUM_POINTS, PreprocessConfig
+
+Variant = Literal["paper", "fast"]
+"""DeepGCN graphs: the paper's dynamic feature-space k-NN, or one xyz graph (training.gcn)."""
+GripperHead = Literal["per-rotation", "multi-angle"]
+"""Gripper outputs: one pass per rotated cloud (the paper), or all 16 angles in one pass."""
+
+
+class TrainConfig(BaseModel):
+    """One training run; defaults are the paper's (its Fig. 10) unless the CPU forces less."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    effector: Literal["suction", "gripper"] = Field(description="the network to train")
+    variant: Variant = Field(
+        "fast", description="graph: paper = dynamic feature-space k-NN, fast = one xyz graph"
+    )
+    head: GripperHead = Field(
+        "per-rotation",
+        description="gripper: per-rotation = the paper's pass per rotated cloud; multi-angle = "
+        "one pass predicting all 16 angles",
+    )
+    steps: int = Field(1000, ge=1, description="total steps (a run may be continued for more)")
+    batch: int | None = Field(
+        None, ge=1, description="clouds per step (none: 2 suction, 6 gripper)"
+    )
+    points: int = Field(DEFAULT_NUM_POINTS, ge=16, description="points per cloud")
+    lr: float = Field(1e-3, gt=0, description="Adam's learning rate (the paper's)")
+    beta1: float = Field(0.9, gt=0, lt=1, description="Adam's beta1 (the paper's)")
+    decay_every: int | None = Field(
+        None,
+        ge=1,
+        description="multiply the learning rate by --decay every N steps (none: 20000 suction, "
+        "50000 gripper, the paper's)",
+    )
+    decay: float = Field(0.5, gt=0, le=1, description="the learning rate's step decay factor")
+    seed: int = Field(0, description="seed of the weights and of every step's sample")
+    checkpoint_every: int = Field(100, ge=1, description="steps between checkpoints")
+    preprocess: PreprocessConfig = Field(
+        default_factory=PreprocessConfig,
+        description="the preprocessing of the training clouds; recorded in the model card",
+    )
+
+    @model_validator(mode="after")
+    def _head_is_for_the_gripper(self) -> TrainConfig:
+        if self.effector == "suction" and self.head != "per-rotation":
+            raise ValueError("head: multi-angle is a gripper head; suction has one output")
+        return self
+
+    def batch_size(self) -> int:
+        return self.batch or (2 if self.effector == "suction" else 6)
+
+    def decay_steps(self) -> int:
+        return self.decay_every or (20000 if self.effector == "suction" else 50000)
