@@ -1,4 +1,6 @@
-# The graspd service image: HTTP on 8080, gRPC on 50051; no torch, no training code.
+# The graspd service image: HTTP on 8080, gRPC on 50051. It installs the graspd distribution
+# (the root pyproject.toml): the service and its one command, `graspd`; no torch, no MuJoCo, no
+# training code (that is graspd-training, training/pyproject.toml).
 #   docker build -t graspd .                            CPU (onnxruntime)
 #   docker build -t graspd:gpu --build-arg VARIANT=gpu .  GPU (onnxruntime-gpu, CUDA provider)
 FROM python:3.11-slim

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from service.core.config import PreprocessConfig
 from service.grasping.inference import AffordanceModel
 from service.grasping.model_card import ModelCardError, find_cards, load_card
 
@@ -50,6 +51,7 @@ def test_export_writes_a_card_that_pins_its_onnx(tmp_path, both_tests_dataset, e
     assert len(card.evaluation.test1.top1.runs) == 2
     assert "256 points per cloud instead of 8192 (CPU time)" in card.training.deviations_from_paper
     assert "torch threads" in card.training.hardware
+    assert card.preprocessing == PreprocessConfig()  # the run's, which trained on the defaults
     assert set(card.training.data.scenes) == {"train", "test1", "test2"}
     assert (report / "eval.md").exists() and (report / f"precision-{effector}.png").exists()
     assert find_cards(models) == {effector: card}
@@ -82,3 +84,56 @@ def test_the_shipped_models_are_trained_cards_that_load():
         assert card.evaluation.test1.top1.mean > 0.5
         assert (MODELS / card.onnx.file).stat().st_size < 8_000_000
         AffordanceModel.from_card(card, MODELS)
+
+
+def _copy_models(tmp_path, **edits) -> Path:
+    """The shipped models in a folder of their own, with `edits` (card name -> function of its
+    JSON) applied to their cards (the sha256 pins the ONNX file, not the card)."""
+    folder = tmp_path / "models"
+    shutil.copytree(MODELS, folder)
+    for name, edit in edits.items():
+        path = folder / f"{name}.json"
+        card = json.loads(path.read_text())
+        edit(card)
+        path.write_text(json.dumps(card))
+    return folder
+
+
+def test_a_card_without_its_preprocessing_is_refused(tmp_path):
+    def v1(card):
+        card["format"] = "graspd.model-card/v1"
+        del card["preprocessing"]
+
+    folder = _copy_models(tmp_path, suction=v1)
+    with pytest.raises(ModelCardError, match="does not record the preprocessing"):
+        load_card(folder / "suction.json")
+
+
+def test_the_service_feeds_a_network_the_preprocessing_its_card_pins(tmp_path):
+    from service.grasping.detector import Detector
+
+    def coarser(card):
+        card["preprocessing"]["voxel_m"] = 0.004
+        card["points"] = 1024
+
+    detector = Detector(
+        _copy_models(tmp_path, suction=coarser), {"suction": "model", "gripper": "baseline"}
+    )
+    assert detector.pipeline.preprocess.voxel_m == 0.004
+    assert detector.pipeline.num_points == 1024
+    shipped = Detector(MODELS, {"suction": "model", "gripper": "model"}).pipeline
+    assert shipped.preprocess == load_card(MODELS / "suction.json").preprocessing
+
+
+def test_networks_trained_on_different_preprocessing_are_not_served_together(tmp_path):
+    from service.grasping.detector import Detector
+
+    def other(card):
+        card["preprocessing"]["normal_radius_m"] = 0.03
+
+    folder = _copy_models(tmp_path, gripper=other)
+    with pytest.raises(ModelCardError, match="different preprocessing"):
+        Detector(folder, {"suction": "auto", "gripper": "auto"})
+    Detector(folder, {"suction": "auto", "gripper": "baseline"})  # one network: fine
+    with pytest.raises(ModelCardError, match="leave --num-points unset"):
+        Detector(MODELS, {"suction": "auto", "gripper": "baseline"}, num_points=4096)

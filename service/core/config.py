@@ -177,9 +177,7 @@ class RimSearchConfig(_Config):
     floor_percentile: float = Field(
         2.0, ge=0, le=100, description="the floor is this percentile of the heights there"
     )
-    min_floor_points: int = Field(
-        20, ge=1, description="fewer points there: the floor is not seen"
-    )
+    min_floor_points: int = Field(20, ge=1, description="fewer points there: the floor is not seen")
     unseen_floor_depth_m: float = Field(
         0.1, gt=0, description="with the floor unseen, it is taken this far below the rim"
     )
@@ -313,9 +311,7 @@ class PipelineConfig(_Config):
 
     preprocess: PreprocessConfig = PreprocessConfig()
     localization: LocalizationConfig = LocalizationConfig()
-    num_points: int = Field(
-        DEFAULT_NUM_POINTS, ge=1, description="points sampled for the networks"
-    )
+    num_points: int = Field(DEFAULT_NUM_POINTS, ge=1, description="points sampled for the networks")
     seed: int = Field(0, description="seed of the point sampling")
 
 

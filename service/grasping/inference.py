@@ -114,8 +114,6 @@ class AffordanceModel:
         self, points_bin: np.ndarray, colors: np.ndarray, normals_bin: np.ndarray
     ) -> np.ndarray:
         """(M,) suction or (16, M) gripper probabilities of "good" for M points."""
-        x = network_input(
-            self.effector, self.head, self.features, points_bin, colors, normals_bin
-        )
+        x = network_input(self.effector, self.head, self.features, points_bin, colors, normals_bin)
         out = self.session.run(None, {self.input_name: x})[0]
         return out[0] if self.effector == "suction" else out

@@ -160,9 +160,7 @@ def preprocess(scene: Scene, config: PipelineConfig | None = None) -> Preprocess
             fit, T_world_bin = None, scene.T_world_bin
             size = scene.bin_size_m
             if any(s is None for s in size):
-                size, more = bin_size_in_frame(
-                    world.points, T_world_bin, size, config.localization
-                )
+                size, more = bin_size_in_frame(world.points, T_world_bin, size, config.localization)
                 warnings += more
 
     with clock.stage("crop"):

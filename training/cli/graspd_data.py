@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -10,11 +11,16 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from service.core.errors import GraspdError
+from service.core.errors import EXIT_REFUSED, GraspdError
 from training.cli.workers import add_workers_option
 
 
 def _generate(args: argparse.Namespace) -> int:
+    if importlib.util.find_spec("mujoco") is None:
+        raise GraspdError(
+            "generating scenes needs the MuJoCo physics engine, the training package's data "
+            "extra: pip install './training[data]'"
+        )
     from training.data.generate import GeneratorConfig, generate
 
     totals = generate(args.out, args.scenes, args.parts, args.seed, GeneratorConfig(), args.workers)
@@ -197,12 +203,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if getattr(args, "func", None) is _generate and args.scenes < 1:
         print("graspd-data: --scenes must be at least 1", file=sys.stderr)
-        return 2
+        return EXIT_REFUSED
     try:
         return args.func(args)
     except (GraspdError, ValueError) as exc:
         print(f"graspd-data: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_REFUSED
     except KeyboardInterrupt:
         print("\ngraspd-data: interrupted; run the same command again to resume", file=sys.stderr)
         return 130

@@ -42,9 +42,7 @@ def _precision_parser(sub: argparse._SubParsersAction) -> None:
         default=["suction", "gripper"],
         help="end effectors (baseline)",
     )
-    p.add_argument(
-        "--splits", nargs="+", choices=sorted(SPLIT_NAMES), default=sorted(SPLIT_NAMES)
-    )
+    p.add_argument("--splits", nargs="+", choices=sorted(SPLIT_NAMES), default=sorted(SPLIT_NAMES))
     p.add_argument("--runs", type=int, default=5, help="samplings per scene")
     p.add_argument("--points", type=int, default=DEFAULT_NUM_POINTS, help="points sampled")
     p.add_argument(

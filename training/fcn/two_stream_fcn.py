@@ -5,7 +5,7 @@ bad, in training.data.annotation_tools' order) per pixel, and bilinear upsamplin
 the input size.
 
 The trunks are written here in plain torch (torchvision would need another torch build on
-these machines, see docs/benchmark.md) and initialized from scratch (He init): no pretrained
+these machines, see docs/gcn-vs-fcn.md) and initialized from scratch (He init): no pretrained
 weights can be downloaded here. `depth` 101 is the paper's ResNet-101; 18 is the smaller trunk
 CPU time forces.
 """

@@ -76,9 +76,7 @@ def icp(
             distance,
             D,
             estimation,
-            o3d.pipelines.registration.ICPConvergenceCriteria(
-                max_iteration=refine.icp_iterations
-            ),
+            o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=refine.icp_iterations),
         )
         if len(result.correspondence_set) < refine.icp_min_correspondences:
             break

@@ -117,9 +117,7 @@ def find_opening(
 
     mismatch = unplaced = None
     for rim in rim_candidates(top[np.isfinite(top)], config):
-        blocked = ndimage.binary_dilation(
-            np.isfinite(top) & (top >= rim - config.rim_tolerance_m)
-        )
+        blocked = ndimage.binary_dilation(np.isfinite(top) & (top >= rim - config.rim_tolerance_m))
         free = ndimage.binary_opening(has_data & ~blocked, iterations=config.opening_cut_cells)
         labels, _ = ndimage.label(free)
         best = None
