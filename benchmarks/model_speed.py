@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from service.core.config import DEFAULT_NUM_POINTS
+
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = {
     "suction paper": ("suction", "paper", "per-rotation"),
@@ -121,7 +123,7 @@ def child(path: Path, effector: str, head: str, n: int, runs: int) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=10)
-    parser.add_argument("--points", type=int, default=2048)
+    parser.add_argument("--points", type=int, default=DEFAULT_NUM_POINTS)
     parser.add_argument("--skip-paper", action="store_true", help="leave out the paper variant")
     parser.add_argument("--one", nargs=3, metavar=("ONNX", "EFFECTOR", "HEAD"), help="internal")
     args = parser.parse_args()

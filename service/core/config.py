@@ -186,7 +186,7 @@ class RimSearchConfig(_Config):
 
 class BinModelConfig(_Config):
     """The points sampled on the bin's surfaces that ICP fits and the quality check judges
-    (localization.model)."""
+    (localization.bin_model)."""
 
     spacing_m: float = Field(0.01, gt=0, description="distance between model points")
     rim_rings: int = Field(

@@ -8,7 +8,7 @@ from typing import Literal
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from service.core.config import ScorerPolicy
+from service.core.config import DEFAULT_NUM_POINTS, ScorerPolicy
 
 
 class ServerSettings(BaseSettings):
@@ -33,8 +33,8 @@ class ServerSettings(BaseSettings):
         None,
         ge=64,
         le=65536,
-        description="points sampled per scene (default: as many as the loaded networks were "
-        "trained on, from their cards; 2048 without any)",
+        description="points sampled per scene when no network is loaded (default "
+        f"{DEFAULT_NUM_POINTS}); a loaded network's card sets it, and another value is refused",
     )
     api_key: str | None = Field(None, description="required in X-API-Key / x-api-key when set")
     workers: int = Field(2, ge=1, le=64, description="detections running at once")

@@ -30,7 +30,7 @@ class GripperLine:
     x_m: float
     y_m: float
     theta_rad: float
-    """Closing direction (service.grasping.grasp_geometry convention)."""
+    """Closing direction (service.grasping.gripper_angles convention)."""
     radius_m: float
     """The line's length: points this close to its centre take its class."""
     label: int

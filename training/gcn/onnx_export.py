@@ -5,7 +5,7 @@ Inputs and outputs, float32:
 - suction: `features` (1, N, 9) = bin-frame xyz (m), rgb (0-1), normal -> `affordance` (1, N),
   the probability of "good" per point;
 - gripper: `features` (16, N, 6) = the 16 rotated clouds' xyz (m) and rgb, rotation k turned
-  by -k * 22.5 degrees about z (service.grasping.grasp_geometry) -> `affordance` (16, N). The
+  by -k * 22.5 degrees about z (service.grasping.gripper_angles) -> `affordance` (16, N). The
   fast variant builds its xyz graph once, from the first cloud, for all 16 (rotation about z
   leaves it unchanged);
 - gripper, multi-angle head: `features` (1, N, 6), the unrotated cloud -> `affordance` (16, N),
@@ -23,6 +23,7 @@ import torch
 from onnx import numpy_helper
 from torch import nn
 
+from service.core.config import DEFAULT_NUM_POINTS
 from training.gcn.deepgcn import DeepGCN
 from training.gcn.train_gcn import MODEL_GOOD
 
@@ -46,8 +47,8 @@ class Affordance(nn.Module):
         return good[0].T if self.model.angles > 1 else good
 
 
-def export(model: DeepGCN, effector: str, path: Path, points: int = 2048) -> Path:
-    """Write `model` as ONNX (opset 18, dynamic point count)."""
+def export(model: DeepGCN, effector: str, path: Path, points: int = DEFAULT_NUM_POINTS) -> Path:
+    """Write `model` as ONNX (opset 18, dynamic point count; `points` is the traced example's)."""
     wrapper = Affordance(model, share_graph=effector == "gripper").eval()  # the exporter
     # restores the wrapper's mode afterwards: a training-mode wrapper would leave `model` training
     batch = 16 if effector == "gripper" and model.angles == 1 else 1

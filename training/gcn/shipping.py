@@ -81,7 +81,7 @@ def tensors(config: TrainConfig) -> tuple[TensorSpec, TensorSpec, list[str]]:
         shape_in, shape_out = [16, "points", 6], [16, "points"]
         text = (
             "the cloud turned by -k * 22.5 degrees about z for k = 0..15 "
-            "(service.grasping.grasp_geometry)"
+            "(service.grasping.gripper_angles)"
         )
     return (
         TensorSpec(name="features", shape=shape_in, description=text),

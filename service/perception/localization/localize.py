@@ -4,7 +4,7 @@ Like the paper's matching of a 3D model of the bin's top edges, without Halcon:
 1. search (localization.search): the up direction, the yaw and the opening on a coarse cloud;
 2. hypotheses: for each way the opening leaves open (length along either axis; the bin pushed
    towards a side the data does not reach), a first pose;
-3. refine (localization.refine): ICP of a rim-and-walls model (localization.model), measuring
+3. refine (localization.refine): ICP of a rim-and-walls model (localization.bin_model), measuring
    the sides the caller left unknown;
 4. quality (localization.quality): per part (rim, walls, floor), the share of the model points
    the cameras should see that their depth images confirm; the best hypothesis wins, and below

@@ -9,7 +9,7 @@ import numpy as np
 from service.core.config import LocalizationConfig
 from service.core.geometry import project, rotate_vectors, transform_points
 from service.core.scene import View
-from service.perception.localization.model import FLOOR, RIM, WALL, bin_model
+from service.perception.localization.bin_model import FLOOR, RIM, WALL, bin_model
 
 
 def fit_quality(

@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 
 from service.core.config import LocalizationConfig
 from service.core.geometry import invert, make_transform, rotate_vectors, transform_points
-from service.perception.localization.model import bin_model
+from service.perception.localization.bin_model import bin_model
 
 Size = tuple[float, float, float]
 
