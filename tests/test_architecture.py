@@ -42,12 +42,13 @@ def _module_name(path: Path) -> str:
 
 @cache
 def _modules() -> dict[str, Path]:
-    found = {}
-    for package in OURS:
-        for path in (ROOT / package).rglob("*.py"):
-            if "pb" not in path.relative_to(ROOT).parts:
-                found[_module_name(path)] = path
-    return found
+    """Our modules, as the repository holds them (not build leftovers git ignores)."""
+    listed = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard", "--", *OURS],
+        capture_output=True, text=True, check=True, cwd=ROOT,
+    ).stdout.split()  # fmt: skip
+    paths = [ROOT / f for f in listed if f.endswith(".py") and (ROOT / f).exists()]
+    return {_module_name(p): p for p in paths if "pb" not in p.relative_to(ROOT).parts}
 
 
 @cache
@@ -150,7 +151,8 @@ def test_an_integrator_importing_the_client_loads_no_heavy_library():
 def test_the_training_distribution_lists_every_training_package():
     config = tomllib.loads((ROOT / "training" / "pyproject.toml").read_text())
     listed = set(config["tool"]["setuptools"]["packages"])
-    on_disk = {_module_name(p) for p in (ROOT / "training").rglob("__init__.py")}
+    on_disk = {_module_name(p) for p in _modules().values() if p.name == "__init__.py"}
+    on_disk = {m for m in on_disk if _within(m, "training")}
     assert listed == on_disk
 
 

@@ -290,7 +290,9 @@ class LocalizationConfig(_Config):
     coarse_voxel_m: float = Field(0.01, gt=0, description="voxel of the coarse search cloud")
     fine_voxel_m: float = Field(0.006, gt=0, description="voxel of the cloud ICP fits to")
     rim_width_m: float = Field(
-        0.02, gt=0, description="band just outside the opening where the rim's top is looked for"
+        0.02,
+        gt=0,
+        description="band (m) just outside the opening where the rim's top is looked for",
     )
     inlier_m: float = Field(0.01, gt=0, description="a model point this close to data matches")
     min_fit_quality: float = Field(
