@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.core.config import LocalizationConfig
+from service.core.config import LocalizationConfig, PreprocessConfig
 from service.core.errors import BinNotFoundError
 from service.core.geometry import rotation_angle_rad, rotation_z
 from service.core.scene import load_scene
@@ -47,7 +47,7 @@ def pose_error(T: np.ndarray, T_true: np.ndarray) -> tuple[float, float]:
 
 
 def fit(scene, size, config=ACCEPT_ALL):
-    cloud = fuse_views(scene.views, 4.0)
+    cloud = fuse_views(scene.views, PreprocessConfig().max_range_m)
     return localize_bin(cloud.points, cloud.view_ids, scene.views, size, config)
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from PIL import Image
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from service.core.config import EndEffectorConfig
+from service.core.config import EndEffectorConfig, PreprocessConfig
 from service.core.errors import describe_validation_error
 from service.core.geometry import invert, is_rigid, transform_points
 from service.core.scene import Scene, encode_depth_png, load_scene
@@ -167,7 +167,7 @@ def write_heightmap_images(
     folder: Path, scene: Scene, T_world_bin: np.ndarray, grid: HeightmapGrid
 ) -> None:
     """The colour heightmap to annotate on, and its heights (16-bit PNG, 0.1 mm, 0 = none)."""
-    cloud = fuse_views(scene.views, 4.0)
+    cloud = fuse_views(scene.views, PreprocessConfig().max_range_m)
     points_bin = transform_points(invert(T_world_bin), cloud.points)
     height, color = fill_holes(*heightmap(points_bin, cloud.colors, grid))
     Image.fromarray((np.clip(color, 0, 1) * 255).astype(np.uint8)).save(folder / HEIGHTMAP_IMAGE)

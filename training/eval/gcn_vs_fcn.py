@@ -17,8 +17,8 @@ from PIL import Image
 
 from service.core.geometry import project, transform_points
 from service.grasping.inference import AffordanceModel
-from service.grasping.model_card import load_card, pipeline_for
-from service.perception.pipeline import preprocess
+from service.grasping.model_card import ModelCard, load_card, pipeline_for
+from service.perception.pipeline import PreprocessResult, preprocess
 from training.data.dataset import SPLIT_NAMES, dataset_end_effectors, folders_by_split
 from training.data.labelled_scene import load_labelled_scene
 from training.eval.charts import line_chart
@@ -254,9 +254,13 @@ def write_plots(results: dict, folder: Path) -> None:
 def write_overlays(folder: Path, fcn: Path, depth: int, cards: list[Path], out: Path) -> None:
     """Side by side on one Test 1 scene: the FCN's score map and the GCN's point scores."""
     labelled = load_labelled_scene(folder)
+    first_card: dict[str, tuple[Path, ModelCard]] = {}
+    for path in cards:
+        card = load_card(path)
+        first_card.setdefault(card.effector, (path, card))
+    preprocessed: dict[str, PreprocessResult] = {}  # by pipeline: both cards usually share one
     for effector in ("suction", "gripper"):
         config, model = load_fcn(fcn / f"{effector}-r{depth}")
-        card_path = next((c for c in cards if load_card(c).effector == effector), None)
         if effector == "suction":
             view = labelled.scene.views[0]
             scores, _ = suction_scores(model, folder, config.scale)
@@ -268,10 +272,14 @@ def write_overlays(folder: Path, fcn: Path, depth: int, cards: list[Path], out: 
             scores = gripper_score_map(model, folder)
         heat = _heat(base, scores)
         right = base.copy() * 0.5
-        if card_path is not None:
-            card = load_card(card_path)
+        if effector in first_card:
+            card_path, card = first_card[effector]
             network = AffordanceModel.from_card(card, card_path.parent)
-            result = preprocess(labelled.scene, pipeline_for({effector: card}))
+            pipeline = pipeline_for({effector: card})
+            key = pipeline.model_dump_json()
+            if key not in preprocessed:
+                preprocessed[key] = preprocess(labelled.scene, pipeline)
+            result = preprocessed[key]
             i = result.sample
             s = network.scores(result.points_bin[i], result.colors[i], result.normals_bin[i])
             s = s if s.ndim == 1 else s.max(axis=0)

@@ -24,6 +24,7 @@ from onnx import numpy_helper
 from torch import nn
 
 from service.core.config import DEFAULT_NUM_POINTS
+from service.grasping.inference import default_features
 from training.gcn.deepgcn import DeepGCN
 from training.gcn.train_gcn import MODEL_GOOD
 
@@ -52,7 +53,7 @@ def export(model: DeepGCN, effector: str, path: Path, points: int = DEFAULT_NUM_
     wrapper = Affordance(model, share_graph=effector == "gripper").eval()  # the exporter
     # restores the wrapper's mode afterwards: a training-mode wrapper would leave `model` training
     batch = 16 if effector == "gripper" and model.angles == 1 else 1
-    channels = 9 if effector == "suction" else 6
+    channels = len(default_features(effector))
     example = torch.rand(batch, points, channels)
     path.parent.mkdir(parents=True, exist_ok=True)
     with torch.no_grad():

@@ -10,7 +10,8 @@ from pathlib import Path
 
 from service.core.config import PAPER_NUM_POINTS
 from service.core.errors import GraspdError
-from service.grasping.inference import GRIPPER_FEATURES, SUCTION_FEATURES, AffordanceModel
+from service.grasping.gripper_angles import GRIPPER_ANGLES
+from service.grasping.inference import AffordanceModel, default_features
 from service.grasping.model_card import (
     Architecture,
     Evaluation,
@@ -64,21 +65,18 @@ def architecture(model) -> Architecture:
 
 
 def tensors(config: TrainConfig) -> tuple[TensorSpec, TensorSpec, list[str]]:
+    """The ONNX input and output as the card states them, and the features graspd-train fed."""
+    features = default_features(config.effector)
+    channels, angles = len(features), GRIPPER_ANGLES
     rows = "row k: probability of a good grasp per point at gripper angle k"
     if config.effector == "suction":
-        features = SUCTION_FEATURES
-        shape_in, text = [1, "points", 9], "one bin-frame cloud"
+        shape_in, text = [1, "points", channels], "one bin-frame cloud"
         shape_out, rows = [1, "points"], "probability of a good suction grasp per point"
     elif config.head == "multi-angle":
-        features = GRIPPER_FEATURES
-        shape_in, text, shape_out = (
-            [1, "points", 6],
-            "one bin-frame cloud, unrotated",
-            [16, "points"],
-        )
+        shape_in, text = [1, "points", channels], "one bin-frame cloud, unrotated"
+        shape_out = [angles, "points"]
     else:
-        features = GRIPPER_FEATURES
-        shape_in, shape_out = [16, "points", 6], [16, "points"]
+        shape_in, shape_out = [angles, "points", channels], [angles, "points"]
         text = (
             "the cloud turned by -k * 22.5 degrees about z for k = 0..15 "
             "(service.grasping.gripper_angles)"
