@@ -103,5 +103,5 @@ def test_options_from_the_environment_and_their_errors(monkeypatch):
         and "GRASPD_NUM_POINTS='many': Input should be a valid integer" in run.stderr
     )
     monkeypatch.delenv("GRASPD_NUM_POINTS")
-    run = graspd("preprocess", "--min-fit-quality", "2")
+    run = graspd("preprocess", "--min-confidence", "2")
     assert run.returncode == 2 and "invalid option" in run.stderr and "Traceback" not in run.stderr

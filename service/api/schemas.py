@@ -155,6 +155,13 @@ class BinInfo(_Message):
     localized: bool = Field(description="False when the caller gave the pose")
     fit_quality: float | None = None
     part_quality: dict[str, float] = Field(default_factory=dict)
+    confidence: float | None = Field(
+        default=None, description="0..1 how sure the localization is; None when the pose was given"
+    )
+    suspect: bool = Field(
+        default=False,
+        description="the bin fit may be wrong: a warning starting bin_fit_suspect says why",
+    )
 
 
 class ScorerInfo(_Message):

@@ -32,7 +32,7 @@ class PreprocessOptions(BaseSettings):
 
     seed: int = PipelineConfig.model_fields["seed"]
     num_points: int = PipelineConfig.model_fields["num_points"]
-    min_fit_quality: float = LocalizationConfig.model_fields["min_fit_quality"]
+    min_confidence: float = LocalizationConfig.model_fields["min_confidence"]
     rim_width: float = LocalizationConfig.model_fields["rim_width_m"]
 
     def pipeline(self) -> PipelineConfig:
@@ -40,7 +40,7 @@ class PreprocessOptions(BaseSettings):
             seed=self.seed,
             num_points=self.num_points,
             localization=LocalizationConfig(
-                min_fit_quality=self.min_fit_quality, rim_width_m=self.rim_width
+                min_confidence=self.min_confidence, rim_width_m=self.rim_width
             ),
         )
 

@@ -10,6 +10,11 @@ from pydantic import BaseModel, ConfigDict, Field
 DEFAULT_NUM_POINTS = 2048
 """Points sampled per scene for the networks wherever nothing else says how many: what the
 shipped networks were trained on, the service's default, and training's and evaluation's."""
+SUPPORT_CLEARANCE_M = 0.004
+"""A grasp whose contact lies within this of the support (the bin floor, a tray bottom, a
+surface: z = 0 in the bin frame once localized) is on the support, not on a part, and is never
+returned, whatever the scorer: above depth noise plus the fit's height error (about 1-2 mm
+each), so parts lying flat that stand at least this high stay pickable."""
 PAPER_NUM_POINTS = 8192
 """The paper's point count (its Fig. 10), against which runs state their deviation."""
 
@@ -94,6 +99,16 @@ class RimSearchConfig(_Config):
     wall_refine_window_rad: float = Field(
         math.radians(20), gt=0, description="the yaw's refinement: window half-angle in 4x space"
     )
+    yaw_candidates: int = Field(
+        3, ge=1, description="modes of the wall normals' yaw tried as the bin's axes"
+    )
+    yaw_min_share: float = Field(
+        0.2,
+        ge=0,
+        le=1,
+        description="a mode weaker than this share of the strongest is not tried (for a bin of "
+        "known size; the opening search uses the strongest)",
+    )
     max_extent_m: float = Field(
         5.0, gt=0, description="readings farther than this from the median are strays"
     )
@@ -127,6 +142,41 @@ class RimSearchConfig(_Config):
         0.03, ge=0, description="rim heights stand at least this far above the commonest height"
     )
     max_rim_candidates: int = Field(8, ge=1, description="rim heights tried, highest first")
+    rim_match_hypotheses: int = Field(
+        4, ge=1, description="placements of a bin of known size fitted and judged, best first"
+    )
+    rim_match_step_m: float = Field(
+        0.01,
+        gt=0,
+        description="rim heights scanned for a bin of known size, this far apart (less than "
+        "twice the tolerance, so no height falls between)",
+    )
+    rim_match_tolerance_m: float = Field(
+        0.006,
+        gt=0,
+        description="a top-view cell within this of a scanned height is at it (a rim is flat "
+        "to a few millimetres once the up direction is known)",
+    )
+    rim_match_distinct_m: float = Field(
+        0.03,
+        gt=0,
+        description="placements closer than this in height and centre count as one hypothesis",
+    )
+    rim_match_inside_m: tuple[float, float] = Field(
+        (-0.05, -0.02),
+        description="the band inside the opening's edge (from, to; negative: inward) that must "
+        "be seen below the rim: the opening drops into the bin there, where a level among parts "
+        "or the ground does not",
+    )
+    rim_match_drop_m: float = Field(0.02, gt=0, description="... at least this far below it")
+    rim_match_min_share: float = Field(
+        0.05,
+        ge=0,
+        le=1,
+        description="least product of the shares of a placement's rim line (the opening's edge "
+        "+- one cell) found at the rim height and of its inside band seen below it: less is not "
+        "worth fitting",
+    )
     ring_cells: int = Field(
         6, ge=1, description="width of the border around a free region checked for structure"
     )
@@ -283,6 +333,36 @@ class FitQualityConfig(_Config):
     )
 
 
+class SurfaceConfig(_Config):
+    """A flat surface as the container: the support plane (localization.surface)."""
+
+    voxel_m: float = Field(0.005, gt=0, description="voxel of the cloud the plane is fitted to")
+    min_points: int = Field(200, ge=3, description="fewer voxels: the images show almost nothing")
+    ransac_distance_m: float = Field(
+        0.004, gt=0, description="RANSAC inlier distance: the plane's thickness under noise"
+    )
+    ransac_iterations: int = Field(500, ge=1, description="RANSAC iterations")
+    min_plane_share: float = Field(
+        0.2, gt=0, le=1, description="least share of the data the support plane carries"
+    )
+    below_plane_m: float = Field(
+        0.01,
+        gt=0,
+        description="data this far below the plane over the workspace contradicts it",
+    )
+    min_support_share: float = Field(
+        0.2,
+        gt=0,
+        le=1,
+        description="share of the workspace's data on the plane that counts as fully confirmed "
+        "(parts cover the rest)",
+    )
+    height_margin_m: float = Field(
+        0.02, ge=0, description="a measured workspace height is the tallest part plus this"
+    )
+    min_height_m: float = Field(0.05, gt=0, description="... and at least this")
+
+
 class LocalizationConfig(_Config):
     """Bin localization: coarse rim search, then ICP of a rim-and-walls model, then the fit
     judged against the depth images. The first five are the settings a cell may need."""
@@ -295,17 +375,52 @@ class LocalizationConfig(_Config):
         description="band (m) just outside the opening where the rim's top is looked for",
     )
     inlier_m: float = Field(0.01, gt=0, description="a model point this close to data matches")
-    min_fit_quality: float = Field(
+    min_confidence: float = Field(
         0.3,
         ge=0,
         le=1,
-        description="least fraction of visible model points on the data, for each part of the "
-        "bin seen (rim, walls, floor); below it: bin not found",
+        description="a fit less sure than this is refused: bin not found (the confidence is the "
+        "worst seen part's share of model points on the data, lowered for missing cues and "
+        "rivals)",
+    )
+    suspect_confidence: float = Field(
+        0.6,
+        ge=0,
+        le=1,
+        description="a fit less sure than this is answered with a bin_fit_suspect warning",
+    )
+    missing_cue_factor: float = Field(
+        0.5,
+        ge=0,
+        le=1,
+        description="the confidence is multiplied by this when only one part of the bin is "
+        "seen, and again when its floor is nowhere on the data",
+    )
+    min_floor_seen: float = Field(
+        0.05,
+        ge=0,
+        le=1,
+        description="least share of the floor in view (seen or covered by parts) on the data "
+        "for the bin's depth to count as confirmed",
+    )
+    rival_margin: float = Field(
+        0.1,
+        ge=0,
+        le=1,
+        description="another placement within this confidence of the best is a rival: the "
+        "answer is suspect",
+    )
+    rival_distance_m: float = Field(
+        0.02, gt=0, description="placements farther apart than this are different ones ..."
+    )
+    rival_angle_rad: float = Field(
+        math.radians(2), gt=0, description="... or turned by more than this"
     )
     search: RimSearchConfig = RimSearchConfig()
     model: BinModelConfig = BinModelConfig()
     refine: RefineConfig = RefineConfig()
     quality: FitQualityConfig = FitQualityConfig()
+    surface: SurfaceConfig = SurfaceConfig()
 
 
 class PipelineConfig(_Config):

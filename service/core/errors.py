@@ -12,6 +12,12 @@ EXIT_REFUSED, EXIT_BIN_NOT_FOUND, EXIT_FAILED = 2, 3, 4
 server busy, unreachable or failing (and anything else that went wrong)."""
 
 
+BIN_FIT_SUSPECT = "bin_fit_suspect"
+"""First word of the warning an answer carries when its bin fit may be wrong (a confidence
+between LocalizationConfig.min_confidence and suspect_confidence, or a rival placement); the
+response's `bin.suspect` says the same."""
+
+
 class ErrorKind(StrEnum):
     """An error kind: its wire name, HTTP status, gRPC status code name and exit status."""
 

@@ -80,10 +80,18 @@ class ViewSpec(BaseModel):
     check_rigid = field_validator("camera_to_world", mode="after")(_check_rigid)
 
 
+Container = Literal["bin", "surface"]
+"""What holds the parts: a bin (walls and a rim; trays are shallow bins) or a flat surface
+(table, conveyor, pallet top: a support plane, no walls)."""
+
+
 class BinSpec(BaseModel):
-    """Inner size of the bin; any part left out is measured from the data."""
+    """The container: its kind and inner size; any part of the size left out is measured from
+    the data (a surface's height: the tallest part plus a margin)."""
 
     model_config = ConfigDict(extra="ignore")
+
+    kind: Container = "bin"
 
     length_m: float | None = Field(default=None, gt=0, le=5, allow_inf_nan=False)
     width_m: float | None = Field(default=None, gt=0, le=5, allow_inf_nan=False)
@@ -142,7 +150,9 @@ class Scene:
     bin_size_m: tuple[float | None, float | None, float | None] = (None, None, None)
     """Inner (length, width, height) as given; None where it must be measured."""
     T_world_bin: np.ndarray | None = None
-    """(4, 4) bin -> world when the caller gave it; localization is then skipped."""
+    """(4, 4) bin -> world when the caller gave it; a bin's localization is then skipped, a
+    surface's plane still sets its height and tilt."""
+    container: Container = "bin"
     source: str = "scene"
     extra: dict = field(default_factory=dict)
     """Keys of scene.json this reader ignores (e.g. `reference`), kept for tests and tools."""
@@ -261,6 +271,7 @@ def build_scene(
         views=views,
         bin_size_m=(b.length_m, b.width_m, b.height_m),
         T_world_bin=None if spec.bin_pose is None else np.asarray(spec.bin_pose, float),
+        container=b.kind,
         source=source,
         extra=extra or {},
     )
@@ -323,8 +334,10 @@ def write_scene(folder: str | Path, scene: Scene, extra: dict | None = None) -> 
         views.append(entry)
     content: dict = {"format": FORMAT, "depth_unit_m": PNG_DEPTH_UNIT_M, "views": views}
     size = dict(zip(("length_m", "width_m", "height_m"), scene.bin_size_m, strict=True))
-    if any(v is not None for v in size.values()):
+    if any(v is not None for v in size.values()) or scene.container != "bin":
         content["bin"] = {k: v for k, v in size.items() if v is not None}
+        if scene.container != "bin":
+            content["bin"]["kind"] = scene.container
     if scene.T_world_bin is not None:
         content["bin_pose"] = np.asarray(scene.T_world_bin).tolist()
     content.update(extra or {})

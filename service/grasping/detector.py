@@ -33,7 +33,7 @@ from service.api.schemas import (
     ScorerInfo,
     Vector3,
 )
-from service.core.config import EndEffectorConfig, ScorerPolicy
+from service.core.config import SUPPORT_CLEARANCE_M, EndEffectorConfig, ScorerPolicy
 from service.core.errors import DeadlineExceededError, RequestError, SceneError
 from service.core.geometry import (
     invert,
@@ -204,6 +204,7 @@ class Detector:
         R = suction_rotations(normals[order].astype(np.float64))
         contact = points[order].astype(np.float64)
         clear = suction_clear_of_walls(contact, R, result.bin_size_m, self.effectors.suction)
+        clear &= contact[:, 2] > SUPPORT_CLEARANCE_M
         kept = spread_out(contact, np.flatnonzero(clear), spacing, top_k)
         return [
             GraspPose(
@@ -231,6 +232,7 @@ class Detector:
         centre, width, depth = gripper_opening(height, grid, contact, theta, gripper)
         clear = gripper_clear_of_walls(centre, theta, width, result.bin_size_m, gripper)
         clear &= depth >= gripper.min_depth_m
+        clear &= contact[:, 2] > SUPPORT_CLEARANCE_M
         kept = spread_out(centre, np.flatnonzero(clear), spacing, top_k)
         return [
             GraspPose(
@@ -316,6 +318,8 @@ def _bin_info(result: PreprocessResult) -> BinInfo:
         localized=fit is not None,
         fit_quality=None if fit is None else round(fit.fit_quality, 4),
         part_quality={} if fit is None else {k: round(v, 4) for k, v in fit.part_quality.items()},
+        confidence=None if fit is None else round(fit.confidence, 4),
+        suspect=fit is not None and fit.suspect,
     )
 
 

@@ -3,7 +3,8 @@
 Stages (each a pure function, each timed by `preprocess`):
 1. points:   depth -> points per view, invalid readings dropped, colours attached, to world;
              several calibrated views fuse by concatenation in the world frame;
-2. localize: `T_world_bin` (localization module), or the pose the caller gave;
+2. localize: `T_world_bin` (localization module), or the pose the caller gave; a flat
+             surface's support plane (localization.surface), under the given pose if any;
 3. crop:     to the bin frame, cropped to the inner volume;
 4. voxel:    2 mm voxel downsampling (mean position and colour);
 5. outliers: statistical outlier removal;
@@ -28,6 +29,7 @@ from service.core.errors import BinNotFoundError
 from service.core.geometry import invert, transform_points
 from service.core.scene import Scene, View
 from service.perception.localization.localize import BinFit, bin_size_in_frame, localize_bin
+from service.perception.localization.surface import localize_surface
 from service.perception.pointcloud import (
     estimate_normals,
     statistical_outlier_mask,
@@ -150,7 +152,13 @@ def preprocess(scene: Scene, config: PipelineConfig | None = None) -> Preprocess
     counts["points"] = len(world.points)
 
     with clock.stage("localize"):
-        if scene.T_world_bin is None:
+        if scene.container == "surface":
+            fit = localize_surface(
+                world.points, scene.views, scene.bin_size_m, scene.T_world_bin, config.localization
+            )
+            T_world_bin, size = fit.T_world_bin, fit.size_m
+            warnings += fit.warnings
+        elif scene.T_world_bin is None:
             fit = localize_bin(
                 world.points, world.view_ids, scene.views, scene.bin_size_m, config.localization
             )

@@ -19,6 +19,8 @@ class PreprocessReport(BaseModel):
     part_quality: dict[str, float] | None = Field(
         description="rim, walls, floor: share of the visible bin model on the data"
     )
+    confidence: float | None = Field(description="0..1 how sure the fit is; None if given")
+    suspect: bool = Field(description="the fit may be wrong: a bin_fit_suspect warning says why")
     fit_rmse_m: float | None = Field(description="RMS distance of the matched model points")
     bin_size_m: list[float] = Field(description="inner [length, width, height]")
     bin_size_measured: list[bool] = Field(description="which of bin_size_m were measured")
@@ -39,6 +41,8 @@ class PreprocessReport(BaseModel):
             part_quality=None
             if fit is None
             else {k: round(v, 4) for k, v in fit.part_quality.items()},
+            confidence=None if fit is None else round(fit.confidence, 4),
+            suspect=fit is not None and fit.suspect,
             fit_rmse_m=None
             if fit is None or not math.isfinite(fit.rmse_m)
             else round(fit.rmse_m, 5),

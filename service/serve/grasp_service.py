@@ -10,7 +10,7 @@ import time
 from concurrent.futures import Future
 
 from service.api.schemas import DetectOptions, DetectRequest, DetectResponse
-from service.core.errors import ErrorKind, GraspdError
+from service.core.errors import BIN_FIT_SUSPECT, ErrorKind, GraspdError
 from service.grasping.detector import Detector
 from service.serve.job_queue import JobQueue
 from service.serve.metrics import Metrics
@@ -76,6 +76,18 @@ class GraspService:
                     "ms": round(seconds * 1000, 1),
                 },
             )
+            if response.bin.suspect:
+                log.warning(
+                    "bin fit suspect",
+                    extra={
+                        "interface": interface,
+                        "request_id": response.request_id,
+                        "confidence": response.bin.confidence,
+                        "warning": next(
+                            w for w in response.warnings if w.startswith(BIN_FIT_SUSPECT)
+                        ),
+                    },
+                )
         else:
             kind = (error.kind if error is not None else ErrorKind.INTERNAL).value
             self.metrics.error(interface, kind)

@@ -8,7 +8,7 @@ y along the width, z up; `T_world_bin` places it in the world.
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +30,12 @@ class BinGeometry:
     wall_m: float = 0.015
     floor_m: float = 0.01
     color: tuple[float, float, float] = (0.15, 0.3, 0.65)
+    taper_m: float = 0.0
+    """Each inner wall leans out by this from floor to rim: the floor is 2 x taper_m shorter
+    and narrower than the opening (length and width are the opening's)."""
+    dark: float = 0.0
+    """How dark the plastic is, 0..1: readings on surfaces not facing the camera are lost
+    with this probability (see `Mesh.dark`)."""
 
 
 @dataclass(frozen=True)
@@ -66,6 +72,9 @@ class Mesh:
     """Amplitude of a speckle texture on the albedo (0 = plain)."""
     metallic: bool = False
     """Shiny: the sensor loses readings where the surface mirrors its projector."""
+    dark: float = 0.0
+    """Dark: a reading is lost with probability dark x min(1, (1 - |cos|) / 0.3), so dark
+    walls seen obliquely give almost nothing while a rim or floor seen face-on still returns."""
 
 
 def merge_meshes(meshes: list[Mesh]) -> Mesh:
@@ -77,6 +86,7 @@ def merge_meshes(meshes: list[Mesh]) -> Mesh:
         meshes[0].color,
         meshes[0].texture,
         meshes[0].metallic,
+        meshes[0].dark,
     )
 
 
@@ -137,7 +147,8 @@ def part_mesh(part: Part, T_world_part: np.ndarray) -> Mesh:
 
 
 def bin_meshes(geometry: BinGeometry, T_world_bin: np.ndarray) -> list[Mesh]:
-    """Floor and four walls; the rim is the walls' top faces at z = height."""
+    """Floor and four walls; the rim is the walls' top faces at z = height. Tapered walls are
+    slabs leaning out from the floor's edge to the opening's."""
     L, W, H, t, f = (
         geometry.length_m,
         geometry.width_m,
@@ -145,17 +156,42 @@ def bin_meshes(geometry: BinGeometry, T_world_bin: np.ndarray) -> list[Mesh]:
         geometry.wall_m,
         geometry.floor_m,
     )
-    parts = [
-        ((L + 2 * t, W + 2 * t, f), (0.0, 0.0, -f / 2)),
-        ((L + 2 * t, t, H), (0.0, W / 2 + t / 2, H / 2)),
-        ((L + 2 * t, t, H), (0.0, -W / 2 - t / 2, H / 2)),
-        ((t, W, H), (L / 2 + t / 2, 0.0, H / 2)),
-        ((t, W, H), (-L / 2 - t / 2, 0.0, H / 2)),
-    ]
-    return [
-        box_mesh(size, T_world_bin @ make_transform(np.eye(3), np.array(centre)), geometry.color)
-        for size, centre in parts
-    ]
+    if geometry.taper_m > 0:
+        floor = ((L + 2 * t, W + 2 * t, f), (0.0, 0.0, -f / 2))
+        meshes = [box_mesh(floor[0], _shifted(T_world_bin, floor[1]), geometry.color)]
+        meshes += [
+            _wall_slab(geometry, axis, sign, T_world_bin) for axis in (0, 1) for sign in (-1.0, 1.0)
+        ]
+    else:
+        parts = [
+            ((L + 2 * t, W + 2 * t, f), (0.0, 0.0, -f / 2)),
+            ((L + 2 * t, t, H), (0.0, W / 2 + t / 2, H / 2)),
+            ((L + 2 * t, t, H), (0.0, -W / 2 - t / 2, H / 2)),
+            ((t, W, H), (L / 2 + t / 2, 0.0, H / 2)),
+            ((t, W, H), (-L / 2 - t / 2, 0.0, H / 2)),
+        ]
+        meshes = [
+            box_mesh(size, _shifted(T_world_bin, centre), geometry.color) for size, centre in parts
+        ]
+    return [replace(m, dark=geometry.dark) for m in meshes]
+
+
+def _shifted(T_world_frame: np.ndarray, offset: tuple[float, float, float]) -> np.ndarray:
+    return T_world_frame @ make_transform(np.eye(3), np.array(offset, dtype=float))
+
+
+def _wall_slab(geometry: BinGeometry, axis: int, sign: float, T_world_bin: np.ndarray) -> Mesh:
+    """The tapered wall on side `sign` of bin `axis`: open3d's unit box with its x mapped
+    inner -> outer face, y along the wall and z up, the inner face leaning out by taper_m."""
+    box = o3d.geometry.TriangleMesh.create_box(1.0, 1.0, 1.0)
+    unit = np.asarray(box.vertices)
+    half = (geometry.length_m / 2, geometry.width_m / 2)
+    t, taper = geometry.wall_m, geometry.taper_m
+    corners = np.zeros_like(unit)
+    corners[:, axis] = sign * (half[axis] - taper * (1 - unit[:, 2]) + t * unit[:, 0])
+    corners[:, 1 - axis] = (2 * unit[:, 1] - 1) * (half[1 - axis] + t)
+    corners[:, 2] = unit[:, 2] * geometry.height_m
+    return Mesh(transform_points(T_world_bin, corners), np.asarray(box.triangles), geometry.color)
 
 
 def ground_mesh(T_world_bin: np.ndarray, z_m: float, size_m: float = 4.0) -> Mesh:
@@ -416,6 +452,7 @@ def sensor_view(
     albedo = np.array([m.color for m in meshes] + [(0.0, 0.0, 0.0)])[ids]
     texture = np.array([m.texture for m in meshes] + [0.0])[ids]
     metallic = np.array([m.metallic for m in meshes] + [False])[ids]
+    dark = np.array([m.dark for m in meshes] + [0.0])[ids]
     albedo = albedo * (1.0 + 2.0 * texture * _speckle(hits.points_world))[:, :, None]
     shade = 0.3 + 0.7 * cos + np.where(metallic, 0.5 * cos**40, 0.0)
     color = albedo * shade[:, :, None] + rng.normal(0, 0.01, (height, width, 3))
@@ -424,6 +461,8 @@ def sensor_view(
     depth = np.where(valid, hits.depth_m, 0.0)
     depth = depth + rng.normal(0.0, 1.0, depth.shape) * noise.sigma_m_at_1m * depth**2
     drop = ~valid | (rng.uniform(size=depth.shape) < noise.dropout) | (cos < noise.grazing_cos)
+    if dark.any():
+        drop |= rng.uniform(size=depth.shape) < dark * np.minimum(1.0, (1.0 - cos) / 0.3)
     if metallic.any():
         drop |= metallic & (cos > noise.highlight_cos) & (rng.uniform(size=depth.shape) < 0.7)
     jump = np.zeros_like(valid)
@@ -434,6 +473,29 @@ def sensor_view(
     return View(color=color, depth_m=depth, K=K, T_world_camera=T_world_camera)
 
 
+@dataclass(frozen=True)
+class SceneSetup:
+    """How a cell departs from a plain bin seen from 0.8-1.5 m: the hard cases real cells have.
+    The defaults draw the same scenes as before these options existed."""
+
+    distance_m: tuple[float, float] = (0.8, 1.5)
+    """Camera distance range from its aim point."""
+    max_tilt_rad: float = np.pi / 6
+    aim_shift_m: tuple[float, float] = (0.0, 0.0)
+    """The aim point moves this far (range) towards a side of the bin, cutting that side off."""
+    aim_at_corner: bool = False
+    """... towards a corner instead, cutting two sides off."""
+    clip_below_rim_m: float | None = None
+    """A camera workspace filter: readings outside the bin's footprint lower than this below
+    the rim are dropped (the ground and the walls' outsides vanish)."""
+    heap_objects: int = 0
+    """Extra objects heaped in the middle, up to a few centimetres above the rim."""
+    second_bin_gap_m: float | None = None
+    """A second, identical bin this far beside the first (along its width)."""
+    surface: bool = False
+    """No bin: parts on a flat surface; the 'bin' frame is the workspace on it."""
+
+
 @dataclass
 class RenderedScene:
     """A rendered scene and what the renderer knows about it."""
@@ -442,6 +504,10 @@ class RenderedScene:
     T_world_bin: np.ndarray
     geometry: BinGeometry
     meshes: list[Mesh] = field(repr=False)
+    opening_in_view: float = 1.0
+    """Share of the bin's opening (at the rim's height) inside the first camera's image."""
+    other_bins: list[np.ndarray] = field(default_factory=list)
+    """T_world_bin of other bins in the scene."""
 
 
 def render_bin_scene(
@@ -453,29 +519,125 @@ def render_bin_scene(
     image_size: tuple[int, int] = (640, 480),
     with_bin: bool = True,
     world_is_camera: bool = False,
+    setup: SceneSetup | None = None,
 ) -> RenderedScene:
     """A random bin scene (bin on the ground, objects on its floor) seen by `num_views` random
     cameras. `world_is_camera` expresses everything in the first camera's frame and writes no
     extrinsics for a single view; `with_bin=False` leaves only the objects on the ground."""
     rng = np.random.default_rng(seed)
     geometry = geometry or BinGeometry()
+    setup = setup or SceneSetup()
     noise = DepthNoise() if noise is None else noise
     yaw = rng.uniform(0, 2 * np.pi)
     T_world_bin = make_transform(rotation_z(yaw), rng.uniform([-0.2, -0.2, 0.0], [0.2, 0.2, 0.1]))
-    cameras = [random_camera(rng, T_world_bin, geometry) for _ in range(num_views)]
+    cameras = [_camera(rng, T_world_bin, geometry, setup) for _ in range(num_views)]
     if world_is_camera:
         T_camera0_world = invert(cameras[0])
         T_world_bin = T_camera0_world @ T_world_bin
         cameras = [T_camera0_world @ T for T in cameras]
-    meshes = [ground_mesh(T_world_bin, -geometry.floor_m)]
-    if with_bin:
-        meshes += bin_meshes(geometry, T_world_bin)
-    meshes += random_objects(rng, geometry, T_world_bin, num_objects)
+    bins = [T_world_bin]
+    if setup.second_bin_gap_m is not None:
+        offset = geometry.width_m + 2 * geometry.wall_m + setup.second_bin_gap_m
+        bins.append(_shifted(T_world_bin, (0.0, offset * rng.choice([-1.0, 1.0]), 0.0)))
+    has_bin = with_bin and not setup.surface
+    meshes = [ground_mesh(T_world_bin, -geometry.floor_m if has_bin else 0.0)]
+    for T in bins:
+        if has_bin:
+            meshes += bin_meshes(geometry, T)
+        meshes += random_objects(rng, geometry, T, num_objects)
+    if setup.heap_objects:
+        meshes += heaped_objects(rng, geometry, T_world_bin, setup.heap_objects)
     width, height = image_size
     K = photoneo_like_intrinsics(width, height)
     views = [render_view(meshes, K, T, width, height, noise, rng) for T in cameras]
-    scene = Scene(views=views, bin_size_m=(geometry.length_m, geometry.width_m, geometry.height_m))
-    return RenderedScene(scene=scene, T_world_bin=T_world_bin, geometry=geometry, meshes=meshes)
+    if setup.clip_below_rim_m is not None:
+        views = [workspace_clip(v, T_world_bin, geometry, setup.clip_below_rim_m) for v in views]
+    scene = Scene(
+        views=views,
+        bin_size_m=(geometry.length_m, geometry.width_m, geometry.height_m),
+        container="surface" if setup.surface else "bin",
+    )
+    return RenderedScene(
+        scene=scene,
+        T_world_bin=T_world_bin,
+        geometry=geometry,
+        meshes=meshes,
+        opening_in_view=opening_in_view(K, cameras[0], T_world_bin, geometry, image_size),
+        other_bins=bins[1:],
+    )
+
+
+def _camera(
+    rng: np.random.Generator, T_world_bin: np.ndarray, geometry: BinGeometry, setup: SceneSetup
+) -> np.ndarray:
+    """A random camera as `setup` places it, its aim shifted towards a side or a corner."""
+    T_world_camera = random_camera(rng, T_world_bin, geometry, setup.distance_m, setup.max_tilt_rad)
+    if setup.aim_shift_m[1] <= 0:
+        return T_world_camera
+    side = rng.integers(4)
+    direction = (
+        np.array([(-1.0) ** side, (-1.0) ** (side // 2), 0.0]) / np.sqrt(2)
+        if setup.aim_at_corner
+        else np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0]][side])
+    )
+    shift = rng.uniform(*setup.aim_shift_m) * direction
+    return _shifted(T_world_bin, tuple(shift)) @ invert(T_world_bin) @ T_world_camera
+
+
+def heaped_objects(
+    rng: np.random.Generator, geometry: BinGeometry, T_world_bin: np.ndarray, count: int
+) -> list[Mesh]:
+    """Boxes in a mound around the bin's middle whose top stands up to 5 cm above the rim
+    (stacked parts interpenetrate: the sensor sees only the heap's surface)."""
+    L, W, H = geometry.length_m, geometry.width_m, geometry.height_m
+    meshes = []
+    for _ in range(count):
+        size = rng.uniform([0.04, 0.03, 0.02], [0.14, 0.09, 0.08])
+        xy = rng.normal(0.0, [L / 5, W / 5])
+        xy = np.clip(xy, -np.array([L, W]) / 2 + size[:2], np.array([L, W]) / 2 - size[:2])
+        hump = np.exp(-0.5 * np.sum((xy / [L / 4, W / 4]) ** 2))
+        top = (H + 0.05) * hump * rng.uniform(0.6, 1.0)
+        z = max(top - size[2] / 2, size[2] / 2)
+        T = T_world_bin @ make_transform(rotation_z(rng.uniform(0, np.pi)), np.array([*xy, z]))
+        color = tuple(float(c) for c in rng.uniform(0.2, 0.95, 3))
+        meshes.append(box_mesh(tuple(float(v) for v in size), T, color))
+    return meshes
+
+
+def workspace_clip(
+    view: View, T_world_bin: np.ndarray, geometry: BinGeometry, below_rim_m: float
+) -> View:
+    """The view with the readings a camera's workspace box drops: outside the bin's footprint
+    (inner size plus half the wall) and lower than `below_rim_m` under the rim."""
+    depth = view.depth_m
+    v, u = np.nonzero(depth > 0)
+    z = depth[v, u].astype(np.float64)
+    K = view.K
+    points_camera = np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], 1)
+    p = transform_points(invert(T_world_bin) @ view.T_world_camera, points_camera)
+    half = np.array([geometry.length_m, geometry.width_m]) / 2 + geometry.wall_m / 2
+    outside = (np.abs(p[:, :2]) > half).any(axis=1)
+    drop = outside & (p[:, 2] < geometry.height_m - below_rim_m)
+    clipped = depth.copy()
+    clipped[v[drop], u[drop]] = 0.0
+    return replace(view, depth_m=clipped)
+
+
+def opening_in_view(
+    K: np.ndarray,
+    T_world_camera: np.ndarray,
+    T_world_bin: np.ndarray,
+    geometry: BinGeometry,
+    image_size: tuple[int, int],
+) -> float:
+    """Share of the opening (a 1 cm grid at the rim's height) that falls inside the image."""
+    L, W = geometry.length_m, geometry.width_m
+    gx, gy = np.meshgrid(np.arange(-L / 2, L / 2, 0.01), np.arange(-W / 2, W / 2, 0.01))
+    grid = np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, geometry.height_m)]
+    uv, z = project(K, T_world_camera, transform_points(T_world_bin, grid))
+    width, height = image_size
+    inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < width) & (uv[:, 1] >= 0) & (uv[:, 1] < height)
+    return float(inside.mean())
 
 
 def write_rendered(rendered: RenderedScene, folder: str | Path, with_size: bool = True) -> Path:

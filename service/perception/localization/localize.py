@@ -23,18 +23,20 @@ from typing import NamedTuple
 import numpy as np
 
 from service.core.config import LocalizationConfig, RimSearchConfig
-from service.core.errors import BinNotFoundError
+from service.core.errors import BIN_FIT_SUSPECT, BinNotFoundError
 from service.core.geometry import along, make_transform
 from service.core.scene import View
-from service.perception.localization.quality import disagreeing_views, fit_quality
+from service.perception.localization.quality import FitCheck, disagreeing_views, fit_quality
 from service.perception.localization.refine import icp, icp_target, measure_walls, near_model
 from service.perception.localization.search import (
     Opening,
+    OpeningMismatchError,
     SizeHint,
-    find_opening,
+    find_openings,
     orientation_fits,
+    rim_matches,
     up_direction,
-    wall_axis,
+    wall_axes,
 )
 from service.perception.pointcloud import nearby_normals, voxel_downsample
 
@@ -43,7 +45,7 @@ Size = tuple[float, float, float]
 
 @dataclass(frozen=True)
 class BinFit:
-    """Where the bin is and how well the model fitted."""
+    """Where the bin is, how well the model fitted and how sure the answer is."""
 
     T_world_bin: np.ndarray
     """(4, 4) bin -> world."""
@@ -55,6 +57,12 @@ class BinFit:
     """The worst of `part_quality`: every part of the bin the cameras see must fit."""
     part_quality: dict[str, float]
     """Per part seen (rim, walls, floor): fraction of its visible model points on the data."""
+    confidence: float
+    """0..1: the fit quality, lowered where cues are missing or another placement fits about
+    as well. Below LocalizationConfig.min_confidence the answer is a refusal; below
+    suspect_confidence it carries a bin_fit_suspect warning."""
+    suspect: bool
+    """The fit may be wrong: `warnings` says why (the warning starting with bin_fit_suspect)."""
     rmse_m: float
     """RMS distance of the matched model points."""
     visible_model_points: int
@@ -62,19 +70,20 @@ class BinFit:
 
 
 class _Hypothesis(NamedTuple):
-    """One refined guess at the bin and how well it fits."""
+    """One refined guess at the bin, how well it fits and how sure it is."""
 
     T_world_bin: np.ndarray
     size: Size
     measured: tuple[bool, bool, bool]
-    parts: dict[str, float]
-    rmse_m: float
-    visible: int
+    check: FitCheck
     warnings: list[str]
+    confidence: float
+    doubts: list[str]
+    """Why the confidence is below the fit quality."""
 
     @property
     def quality(self) -> float:
-        return min(self.parts.values()) if self.parts else 0.0
+        return min(self.check.parts.values()) if self.check.parts else 0.0
 
 
 def localize_bin(
@@ -87,7 +96,8 @@ def localize_bin(
     """Find `T_world_bin` in a fused cloud; parts of `size_hint` left None are measured.
 
     points_world: (N, 3) metres; view_ids: (N,) index into `views` of the view each point
-    came from. Raises BinNotFoundError when no bin fits well enough.
+    came from. Raises BinNotFoundError when no bin fits well enough; a fit that may be wrong
+    comes back `suspect`, with the reason in its warnings.
     """
     config = config or LocalizationConfig()
     search = config.search
@@ -106,8 +116,8 @@ def localize_bin(
         coarse.points, search.normal_radius_m, search.normal_neighbors, centres[coarse.view_ids]
     )
     up = up_direction(normals, views, search)
-    yaw_axis = wall_axis(normals, up, search)
-    opening = find_opening(coarse.points, up, yaw_axis, size_hint, search)
+    axes = wall_axes(normals, up, search)
+    openings, larger = _openings(coarse.points, up, axes, size_hint, config)
 
     fits = [
         _fit_hypothesis(
@@ -116,46 +126,177 @@ def localize_bin(
             views,
             opening,
             up,
-            yaw_axis,
             size_hint,
             coarse.points,
             swap,
             shift,
             config,
         )
+        for opening in openings
         for swap in _orientations(opening, size_hint, search)
-        for shift in _shifts(opening, up, yaw_axis, size_hint, swap, search)
+        for shift in _shifts(opening, up, size_hint, swap, search)
     ]
-    best = max(fits, key=lambda f: f.quality)
-    T_world_bin, size, measured, parts, rmse, visible, warnings = best
-    quality = best.quality
+    best, rival = _choose(fits, views[0], config)
+    doubts = list(best.doubts)
+    if larger is not None:
+        doubts.append(
+            f"a rim encloses a larger opening of {larger[0]:.3f} x {larger[1]:.3f} m around "
+            "it: the bin given may be too small (a pocket among parts fits it)"
+        )
+    if rival is not None:
+        moved = np.linalg.norm(rival.T_world_bin[:3, 3] - best.T_world_bin[:3, 3])
+        doubts.append(
+            f"another placement {moved * 100:.0f} cm away fits about as well (confidence "
+            f"{rival.confidence:.2f} against {best.confidence:.2f}; with several bins in view "
+            "the one nearest the first camera's optical axis is taken): give the cell a pose "
+            "prior"
+        )
+    warnings = list(best.warnings)
     if len(views) > 1:
-        warnings += disagreeing_views(T_world_bin, size, views, config)
-    fit = BinFit(
-        T_world_bin=T_world_bin,
-        size_m=size,
-        measured=measured,
-        fit_quality=quality,
-        part_quality=parts,
-        rmse_m=rmse,
-        visible_model_points=visible,
-        warnings=warnings,
-    )
-    if visible < config.quality.min_visible_model_points:
+        warnings += disagreeing_views(best.T_world_bin, best.size, views, config)
+    check, size = best.check, best.size
+    if check.visible < config.quality.min_visible_model_points:
         raise BinNotFoundError(
             f"bin not found: the fitted {_size_text(size)} bin would be almost out of view "
-            f"({visible} model points visible)"
+            f"({check.visible} model points visible)"
         )
-    if quality < config.min_fit_quality:
+    if best.confidence < config.min_confidence:
+        parts = check.parts
         worst = min(parts, key=parts.get) if parts else "rim"
-        scores = ", ".join(f"{k} {v:.0%}" for k, v in parts.items())
+        scores = ", ".join(f"{k} {v:.0%}" for k, v in parts.items()) or "no part seen"
         raise BinNotFoundError(
-            f"bin not found: the best fit of a {_size_text(size)} bin leaves its {worst} off the "
-            f"data (share of the visible model on the data: {scores}; at least "
-            f"{config.min_fit_quality:.0%} needed for each); check the bin "
-            f"{'height' if worst == 'floor' else 'size'} and that the rim is in view"
+            f"bin not found: the best fit of a {_size_text(size)} bin has confidence "
+            f"{best.confidence:.2f}, under the {config.min_confidence:.2f} needed (share of the "
+            f"visible model on the data: {scores}"
+            + "".join(f"; {d}" for d in best.doubts)
+            + f"); check the bin {'height' if worst == 'floor' else 'size'} and that the rim "
+            "is in view"
         )
-    return fit
+    suspect = best.confidence < config.suspect_confidence or len(doubts) > len(best.doubts)
+    if suspect:
+        warnings.insert(
+            0,
+            f"{BIN_FIT_SUSPECT}: the bin fit may be wrong (confidence {best.confidence:.2f}; "
+            f"{config.suspect_confidence:.2f} or more is sure): "
+            + ("; ".join(doubts) or "its parts fit the data only partly")
+            + "; check the picture or give the bin's pose",
+        )
+    return BinFit(
+        T_world_bin=best.T_world_bin,
+        size_m=size,
+        measured=best.measured,
+        fit_quality=best.quality,
+        part_quality=check.parts,
+        confidence=best.confidence,
+        suspect=suspect,
+        rmse_m=check.rmse_m,
+        visible_model_points=check.visible,
+        warnings=warnings,
+    )
+
+
+def _choose(
+    fits: list[_Hypothesis], view: View, config: LocalizationConfig
+) -> tuple[_Hypothesis, _Hypothesis | None]:
+    """The answer and, if another placement fits about as well, that rival. Among near-equal
+    fits of different placements (several bins in view), the one whose centre lies nearest
+    the first camera's optical axis."""
+    top = max(f.confidence for f in fits)
+    close = [f for f in fits if f.confidence >= top - config.rival_margin]
+    axis, origin = view.T_world_camera[:3, 2], view.T_world_camera[:3, 3]
+
+    def off_axis(f: _Hypothesis) -> float:
+        d = f.T_world_bin[:3, 3] - origin
+        return float(np.linalg.norm(d - (d @ axis) * axis))
+
+    best = min(close, key=off_axis) if len(close) > 1 else close[0]
+    rivals = [f for f in close if not _same_placement(f.T_world_bin, best.T_world_bin, config)]
+    return best, max(rivals, key=lambda f: f.confidence) if rivals else None
+
+
+def _same_placement(T_a: np.ndarray, T_b: np.ndarray, config: LocalizationConfig) -> bool:
+    """Within the rival distance and angle (modulo the bin's half turn about its z)."""
+    if np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]) > config.rival_distance_m:
+        return False
+    cos = abs(float(T_a[:3, 0] @ T_b[:3, 0]))
+    tilt = float(T_a[:3, 2] @ T_b[:3, 2])
+    return min(cos, tilt) > np.cos(config.rival_angle_rad)
+
+
+def _judge(check: FitCheck, config: LocalizationConfig) -> tuple[float, list[str]]:
+    """The confidence of a fit and the doubts that lowered it below its worst part's score."""
+    confidence = min(check.parts.values()) if check.parts else 0.0
+    doubts = []
+    if len(check.parts) < 2:
+        confidence *= config.missing_cue_factor
+        seen = next(iter(check.parts), "nothing")
+        doubts.append(f"only its {seen} was seen to judge it")
+    if check.floor_seen < config.min_floor_seen:
+        confidence *= config.missing_cue_factor
+        doubts.append(
+            f"its floor is nowhere on the data ({check.floor_seen:.0%} of the floor in view), "
+            "so its depth is unconfirmed"
+        )
+    return confidence, doubts
+
+
+def _openings(
+    points: np.ndarray,
+    up: np.ndarray,
+    axes: list[np.ndarray],
+    size_hint: SizeHint,
+    config: LocalizationConfig,
+) -> tuple[list[Opening], tuple[float, float] | None]:
+    """First guesses at the opening: the free regions enclosed by a rim (along the likeliest
+    axes) and, when the length and width are known, the placements along each candidate axis
+    whose rim line the data fills best; and, if a rim encloses an opening larger than the
+    size given, that opening's size (the answer is then suspect: perhaps a pocket in a bigger
+    bin)."""
+    larger = None
+    try:
+        openings = find_openings(points, up, axes[0], size_hint, config.search)
+    except BinNotFoundError as error:
+        if size_hint[0] is None or size_hint[1] is None:
+            raise
+        openings, refusal = [], error
+        if isinstance(error, OpeningMismatchError):
+            given = max(size_hint[0], size_hint[1])
+            tolerance = max(
+                config.search.size_tolerance_m, config.search.size_tolerance_share * given
+            )
+            if error.opening_size_m[0] > given + tolerance:
+                larger = error.opening_size_m
+    if size_hint[0] is not None and size_hint[1] is not None:
+        size = (size_hint[0], size_hint[1])
+        matches = [m for a in axes for m in rim_matches(points, up, a, size, config.search)]
+        matches.sort(key=lambda m: -m.share)
+        openings += matches[: config.search.rim_match_hypotheses]
+        if not openings:
+            raise refusal
+    distinct: list[Opening] = []
+    for opening in openings:
+        if not any(_same_opening(opening, kept, up, config.search) for kept in distinct):
+            distinct.append(opening)
+    return distinct, larger
+
+
+def _same_opening(o: Opening, p: Opening, up: np.ndarray, config: RimSearchConfig) -> bool:
+    """Two first guesses ICP would take to the same fit: about the same axis, height, centre
+    and size."""
+    if abs(o.a @ p.a) < np.cos(config.wall_refine_window_rad / 4) and abs(
+        o.a @ np.cross(up, p.a)
+    ) < np.cos(config.wall_refine_window_rad / 4):
+        return False
+    b = np.cross(up, o.a)
+    centre_o = o.centre_ab[0] * o.a + o.centre_ab[1] * b
+    centre_p = p.centre_ab[0] * p.a + p.centre_ab[1] * np.cross(up, p.a)
+    size_p = p.size_ab if abs(o.a @ p.a) > 0.5 else p.size_ab[::-1]
+    d = config.rim_match_distinct_m
+    return bool(
+        abs(o.rim_height - p.rim_height) < d
+        and np.linalg.norm(centre_o - centre_p) < d
+        and np.all(np.abs(o.size_ab - size_p) < d)
+    )
 
 
 def _fit_hypothesis(
@@ -164,7 +305,6 @@ def _fit_hypothesis(
     views: list[View],
     opening: Opening,
     up: np.ndarray,
-    a: np.ndarray,
     size_hint: SizeHint,
     coarse_points: np.ndarray,
     swap: bool,
@@ -175,8 +315,9 @@ def _fit_hypothesis(
     centre): ICP, measured sides, quality."""
     refine = config.refine
     centres = np.array([v.T_world_camera[:3, 3] for v in views])
+    a = opening.a
     x_axis, y_axis, size, measured = _bin_axes(
-        opening, up, a, size_hint, coarse_points, swap, config.search
+        opening, up, size_hint, coarse_points, swap, config.search
     )
     centre = opening.centre_ab[0] * a + opening.centre_ab[1] * np.cross(up, a) + shift
     origin = centre + (opening.rim_height - size[2]) * up
@@ -197,8 +338,9 @@ def _fit_hypothesis(
         )
         target = icp_target(fine.points, fine_normals, T_world_bin, size, config)
         T_world_bin = icp(T_world_bin, size, target, config)
-    parts, rmse, visible = fit_quality(T_world_bin, size, views, config)
-    return _Hypothesis(T_world_bin, size, measured, parts, rmse, visible, warnings)
+    check = fit_quality(T_world_bin, size, views, config)
+    confidence, doubts = _judge(check, config)
+    return _Hypothesis(T_world_bin, size, measured, check, warnings, confidence, doubts)
 
 
 def bin_size_in_frame(
@@ -212,7 +354,7 @@ def bin_size_in_frame(
     search = (config or LocalizationConfig()).search
     coarse = voxel_downsample(points_world[:: search.coarse_stride], search.grid_m)
     up, x_axis = T_world_bin[:3, 2], T_world_bin[:3, 0]
-    opening = find_opening(coarse.points, up, x_axis, size_hint, search)
+    opening = find_openings(coarse.points, up, x_axis, size_hint, search)[0]
     floor = float(T_world_bin[:3, 3] @ up)
     measured = (opening.size_ab[0], opening.size_ab[1], opening.rim_height - floor)
     size = tuple(
@@ -251,7 +393,6 @@ def _orientations(opening: Opening, size_hint: SizeHint, config: RimSearchConfig
 def _shifts(
     opening: Opening,
     up: np.ndarray,
-    a: np.ndarray,
     size_hint: SizeHint,
     swap: bool,
     config: RimSearchConfig,
@@ -259,6 +400,7 @@ def _shifts(
     """Shifts of the bin's centre from the opening's worth fitting: none, and, where a side of
     the opening ends at the edge of the data (out of view, or the floor hidden behind the near
     wall) and the given size is longer than what is seen, the bin pushed out that way."""
+    a = opening.a
     b = np.cross(up, a)
     given = size_hint[1::-1] if swap else size_hint[:2]
     push = np.zeros(3)
@@ -274,7 +416,6 @@ def _shifts(
 def _bin_axes(
     opening: Opening,
     up: np.ndarray,
-    a: np.ndarray,
     size_hint: SizeHint,
     points: np.ndarray,
     swap: bool,
@@ -282,6 +423,7 @@ def _bin_axes(
 ) -> tuple[np.ndarray, np.ndarray, Size, tuple[bool, bool, bool]]:
     """Bin x and y axes (length along b if `swap`), the size to fit (given parts, else
     measured) and which parts were measured."""
+    a = opening.a
     b = np.cross(up, a)
     sa, sb = opening.size_ab
     L, W, H = size_hint

@@ -16,6 +16,16 @@ from service.core.errors import BinNotFoundError
 from service.core.geometry import along
 from service.core.scene import View
 
+
+class OpeningMismatchError(BinNotFoundError):
+    """The rim found encloses an opening of another size than the one given."""
+
+    def __init__(self, message: str, opening_size_m: tuple[float, float]) -> None:
+        super().__init__(message)
+        self.opening_size_m = opening_size_m
+        """(longer, shorter) side of the opening found, metres."""
+
+
 SizeHint = tuple[float | None, float | None, float | None]
 """Inner (length, width, height) as given; None where it must be measured."""
 
@@ -29,6 +39,10 @@ class Opening:
     rim_height: float
     open_sides: tuple[bool, bool, bool, bool]
     """(-a, +a, -b, +b): sides bounded by the edge of the data rather than by structure."""
+    a: np.ndarray
+    """(3,) the horizontal unit axis the `_ab` coordinates run along (b = up x a)."""
+    share: float = 1.0
+    """How well the rim matched (rim_matches); 1 for an opening found enclosed."""
 
 
 def up_direction(normals: np.ndarray, views: list[View], config: RimSearchConfig) -> np.ndarray:
@@ -68,8 +82,10 @@ def perpendicular(up: np.ndarray) -> np.ndarray:
     return e1 / np.linalg.norm(e1)
 
 
-def wall_axis(normals: np.ndarray, up: np.ndarray, config: RimSearchConfig) -> np.ndarray:
-    """A horizontal unit vector along one of the bin's axes: the mode of wall normals mod 90."""
+def wall_axes(normals: np.ndarray, up: np.ndarray, config: RimSearchConfig) -> list[np.ndarray]:
+    """Horizontal unit vectors along the bin's axes, likeliest first: the modes of the wall
+    normals' yaw modulo 90 degrees. The bin's walls give one mode; parts' flat sides may give
+    others, and dark walls may give none of their own, so the next modes are tried too."""
     e1 = perpendicular(up)
     e2 = np.cross(up, e1)
     walls = normals[np.abs(along(normals, up)) < config.wall_max_up_cos]
@@ -82,23 +98,42 @@ def wall_axis(normals: np.ndarray, up: np.ndarray, config: RimSearchConfig) -> n
         np.mod(angle4, 2 * np.pi), bins=bins, range=(0, 2 * np.pi), weights=horizontal
     )
     smooth = sum(np.roll(hist, k) * w for k, w in ((-2, 1), (-1, 2), (0, 3), (1, 2), (2, 1)))
-    peak = (np.argmax(smooth) + 0.5) * 2 * np.pi / bins
-    near = np.cos(angle4 - peak) > np.cos(config.wall_refine_window_rad)
-    refined = np.arctan2(np.sin(angle4[near]).sum(), np.cos(angle4[near]).sum()) / 4.0
-    return np.cos(refined) * e1 + np.sin(refined) * e2
+    peaks = [
+        i
+        for i in np.argsort(-smooth)
+        if smooth[i] >= smooth[i - 1] and smooth[i] >= smooth[(i + 1) % bins]
+    ]
+    axes: list[np.ndarray] = []
+    window = np.cos(config.wall_refine_window_rad)
+    for i in peaks:
+        if len(axes) == config.yaw_candidates or smooth[i] < config.yaw_min_share * smooth.max():
+            break
+        peak = (i + 0.5) * 2 * np.pi / bins
+        near = np.cos(angle4 - peak) > window
+        refined = np.arctan2(np.sin(angle4[near]).sum(), np.cos(angle4[near]).sum()) / 4.0
+        axis = np.cos(refined) * e1 + np.sin(refined) * e2
+        if all(np.cos(4 * _angle(axis, other, up)) < window for other in axes):
+            axes.append(axis)
+    return axes
 
 
-def find_opening(
+def _angle(u: np.ndarray, v: np.ndarray, up: np.ndarray) -> float:
+    """Signed angle about `up` from horizontal unit vector v to u."""
+    return float(np.arctan2(u @ np.cross(up, v), u @ v))
+
+
+def find_openings(
     points: np.ndarray,
     up: np.ndarray,
     a: np.ndarray,
     size_hint: SizeHint,
     config: RimSearchConfig,
-) -> Opening:
-    """The bin's open top: the highest rim height enclosing a large rectangular free region.
-    That region must be placeable (in view on one side at least along each axis) and fit the
-    given length and width, else the answer is "bin not found": the levels below it are inside
-    the bin."""
+) -> list[Opening]:
+    """Candidates for the bin's open top, highest rim first: at each candidate rim height, the
+    largest free region enclosed by structure ending at that height. Each must be placeable
+    (in view on one side at least along each axis) and fit the given length and width; with
+    none, the answer is "bin not found" saying why. Lower levels may be pockets among parts:
+    the fit's check against the depth images decides."""
     grid_m = config.grid_m
     b = np.cross(up, a)
     s, t, h = along(points, a), along(points, b), along(points, up)
@@ -115,6 +150,7 @@ def find_opening(
         np.isfinite(top), iterations=config.data_closing_cells, border_value=0
     )
 
+    openings: list[Opening] = []
     mismatch = unplaced = None
     for rim in rim_candidates(top[np.isfinite(top)], config):
         blocked = ndimage.binary_dilation(np.isfinite(top) & (top >= rim - config.rim_tolerance_m))
@@ -125,7 +161,7 @@ def find_opening(
             if (labels[region] == index).sum() * grid_m**2 < config.min_opening_m2:
                 continue
             opening = _opening_from_region(
-                labels, index, region, blocked, has_data, top, lo, rim, config
+                labels, index, region, blocked, has_data, top, lo, rim, a, config
             )
             if opening is None:
                 continue
@@ -139,15 +175,17 @@ def find_opening(
             if best is None or np.prod(opening.size_ab) > np.prod(best.size_ab):
                 best = opening
         if best is not None:
-            return best
-        if mismatch is not None or unplaced is not None:
-            break  # this is the rim's level, but its opening is unusable; lower ones are inside
+            openings.append(best)
+    if openings:
+        return openings
     if mismatch is not None:
         given = " x ".join("?" if v is None else f"{v:.3f}" for v in size_hint[:2])
-        raise BinNotFoundError(
+        found = (float(mismatch.size_ab.max()), float(mismatch.size_ab.min()))
+        raise OpeningMismatchError(
             "bin not found: the rim found encloses an opening of "
-            f"{mismatch.size_ab.max():.3f} x {mismatch.size_ab.min():.3f} m, but the bin given "
-            f"is {given} m (length x width); check the bin size"
+            f"{found[0]:.3f} x {found[1]:.3f} m, but the bin given is {given} m (length x "
+            "width); check the bin size",
+            found,
         )
     if unplaced is not None:
         raise BinNotFoundError(
@@ -197,6 +235,7 @@ def _opening_from_region(
     top: np.ndarray,
     lo: np.ndarray,
     rim: float,
+    a: np.ndarray,
     config: RimSearchConfig,
 ) -> Opening | None:
     """An opening if the free region is mostly bordered by structure (rather than by the edge
@@ -252,6 +291,7 @@ def _opening_from_region(
         size_ab=hi_ab - lo_ab,
         rim_height=rim,
         open_sides=tuple(open_sides),
+        a=a,
     )
 
 
@@ -279,3 +319,89 @@ def orientation_fits(
             ok &= length <= given + tolerance and (is_open or length >= given - tolerance)
         fits.append(bool(ok))
     return fits
+
+
+def rim_matches(
+    points: np.ndarray,
+    up: np.ndarray,
+    a: np.ndarray,
+    size: tuple[float, float],
+    config: RimSearchConfig,
+) -> list[Opening]:
+    """Openings of a bin of known inner (length, width) placed where the top view's structure
+    at a rim height lies along the opening's edge and the band just inside it is seen lower:
+    scanned over heights and both orientations. Works from whatever of the rim is seen, so
+    rims cut off by the view, dark walls and data clipped below the rim still give a pose;
+    the best few distinct placements go on to be fitted and judged."""
+    grid_m = config.grid_m
+    b = np.cross(up, a)
+    s, t, h = along(points, a), along(points, b), along(points, up)
+    keep = (np.abs(s - np.median(s)) <= config.max_extent_m) & (
+        np.abs(t - np.median(t)) <= config.max_extent_m
+    )
+    s, t, h = s[keep], t[keep], h[keep]
+    pad = max(size) / 2 + 2 * grid_m
+    lo = np.array([s.min(), t.min()]) - pad
+    ij = np.floor((np.stack([s, t], axis=1) - lo) / grid_m).astype(np.int64)
+    top = np.full(tuple(ij.max(axis=0) + int(np.ceil(pad / grid_m)) + 1), -np.inf)
+    np.maximum.at(top, (ij[:, 0], ij[:, 1]), h)
+    tops = top[np.isfinite(top)]
+    if len(tops) < config.min_top_cells:
+        return []
+    tolerance = config.rim_match_tolerance_m
+    lowest = np.percentile(tops, 1) + config.rim_above_floor_m / 2
+    levels = np.arange(tops.max(), lowest, -config.rim_match_step_m)
+    scored = []
+    for rim in levels:
+        at_rim = _integral(np.abs(top - rim) <= tolerance)
+        below_rim = _integral(np.isfinite(top) & (top < rim - config.rim_match_drop_m))
+        for swap in (False, True):
+            half = np.array(size[::-1] if swap else size) / 2
+            edge = _ring_share(at_rim, half - grid_m, half + grid_m, grid_m)
+            inner_from, inner_to = config.rim_match_inside_m
+            share = edge * _ring_share(below_rim, half + inner_from, half + inner_to, grid_m)
+            i, j = np.unravel_index(np.argmax(share), share.shape)
+            centre = lo + (np.array([i, j]) + 0.5) * grid_m
+            scored.append((share[i, j], rim, centre, 2 * half))
+    scored.sort(key=lambda x: -x[0])
+    kept: list[Opening] = []
+    for share, rim, centre, size_ab in scored:
+        if share <= config.rim_match_min_share or len(kept) == config.rim_match_hypotheses:
+            break
+        if any(
+            abs(o.rim_height - rim) < config.rim_match_distinct_m
+            and np.allclose(o.size_ab, size_ab)
+            and np.linalg.norm(o.centre_ab - centre) < config.rim_match_distinct_m
+            for o in kept
+        ):
+            continue
+        kept.append(Opening(centre, size_ab, float(rim), (False,) * 4, a, float(share)))
+    return kept
+
+
+def _integral(mask: np.ndarray) -> np.ndarray:
+    """(n + 1, m + 1) integral image of a boolean grid: box sums in four look-ups."""
+    return np.pad(mask.astype(np.int32).cumsum(0).cumsum(1), ((1, 0), (1, 0)))
+
+
+def _ring_share(
+    table: np.ndarray, inner: np.ndarray, outer: np.ndarray, grid_m: float
+) -> np.ndarray:
+    """For every cell as a centre, the share of the rectangular ring between half-sizes
+    `inner` and `outer` (metres, per axis) whose cells are set, from the grid's integral
+    image `table`."""
+    n, m = table.shape[0] - 1, table.shape[1] - 1
+
+    def box(half_m: np.ndarray) -> tuple[np.ndarray, int]:
+        r = np.maximum(np.round(half_m / grid_m).astype(int), 0)
+        i0 = np.clip(np.arange(n) - r[0], 0, n)
+        i1 = np.clip(np.arange(n) + r[0] + 1, 0, n)
+        j0 = np.clip(np.arange(m) - r[1], 0, m)
+        j1 = np.clip(np.arange(m) + r[1] + 1, 0, m)
+        rows1, rows0 = table[i1], table[i0]
+        total = rows1[:, j1] - rows0[:, j1] - rows1[:, j0] + rows0[:, j0]
+        return total, (2 * r[0] + 1) * (2 * r[1] + 1)
+
+    outer_sum, outer_n = box(outer)
+    inner_sum, inner_n = box(inner)
+    return (outer_sum - inner_sum) / max(outer_n - inner_n, 1)

@@ -117,7 +117,7 @@ class Grasp(_message.Message):
     def __init__(self, rank: _Optional[int] = ..., score: _Optional[float] = ..., end_effector: _Optional[str] = ..., poses: _Optional[_Union[Poses, _Mapping]] = ..., angle_index: _Optional[int] = ..., angle_rad: _Optional[float] = ..., width_m: _Optional[float] = ..., contact_bin: _Optional[_Union[Vector3, _Mapping]] = ...) -> None: ...
 
 class BinInfo(_message.Message):
-    __slots__ = ("pose_world", "size_m", "localized", "fit_quality", "part_quality")
+    __slots__ = ("pose_world", "size_m", "localized", "fit_quality", "part_quality", "confidence", "suspect")
     class PartQualityEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -130,12 +130,16 @@ class BinInfo(_message.Message):
     LOCALIZED_FIELD_NUMBER: _ClassVar[int]
     FIT_QUALITY_FIELD_NUMBER: _ClassVar[int]
     PART_QUALITY_FIELD_NUMBER: _ClassVar[int]
+    CONFIDENCE_FIELD_NUMBER: _ClassVar[int]
+    SUSPECT_FIELD_NUMBER: _ClassVar[int]
     pose_world: Pose
     size_m: _containers.RepeatedScalarFieldContainer[float]
     localized: bool
     fit_quality: float
     part_quality: _containers.ScalarMap[str, float]
-    def __init__(self, pose_world: _Optional[_Union[Pose, _Mapping]] = ..., size_m: _Optional[_Iterable[float]] = ..., localized: _Optional[bool] = ..., fit_quality: _Optional[float] = ..., part_quality: _Optional[_Mapping[str, float]] = ...) -> None: ...
+    confidence: float
+    suspect: bool
+    def __init__(self, pose_world: _Optional[_Union[Pose, _Mapping]] = ..., size_m: _Optional[_Iterable[float]] = ..., localized: _Optional[bool] = ..., fit_quality: _Optional[float] = ..., part_quality: _Optional[_Mapping[str, float]] = ..., confidence: _Optional[float] = ..., suspect: _Optional[bool] = ...) -> None: ...
 
 class ScorerInfo(_message.Message):
     __slots__ = ("scorer", "model", "version")
