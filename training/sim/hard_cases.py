@@ -6,13 +6,10 @@ surfaces, two bins. The localization benchmark and the tests draw their scenes f
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Literal
 
 import numpy as np
 
 from training.sim.render import BinGeometry, DepthNoise, RenderedScene, SceneSetup, render_bin_scene
-
-Container = Literal["bin", "tray", "surface"]
 
 _Recipe = Callable[[np.random.Generator], dict]
 
@@ -108,24 +105,23 @@ def _two_bins(rng: np.random.Generator) -> dict:
     }
 
 
-CONDITIONS: dict[str, tuple[Container, _Recipe]] = {
-    "plain": ("bin", _plain),
-    "depth clipped below the rim": ("bin", _clipped),
-    "dark walls, heavy dropout": ("bin", _dark_walls),
-    "rim out of view on one side": ("bin", _one_side_out),
-    "rim out of view on two sides": ("bin", _two_sides_out),
-    "parts heaped above the rim": ("bin", _heaped),
-    "dark tapered tote filling the view, clipped": ("bin", _real_tote),
-    "other sizes, 0.3 x 0.2 to 0.8 x 0.6 m": ("bin", _other_sizes),
-    "shallow tray": ("tray", _tray),
-    "flat surface": ("surface", _surface),
-    "two bins side by side": ("bin", _two_bins),
+CONDITIONS: dict[str, _Recipe] = {
+    "plain": _plain,
+    "depth clipped below the rim": _clipped,
+    "dark walls, heavy dropout": _dark_walls,
+    "rim out of view on one side": _one_side_out,
+    "rim out of view on two sides": _two_sides_out,
+    "parts heaped above the rim": _heaped,
+    "dark tapered tote filling the view, clipped": _real_tote,
+    "other sizes, 0.3 x 0.2 to 0.8 x 0.6 m": _other_sizes,
+    "shallow tray": _tray,
+    "flat surface": _surface,
+    "two bins side by side": _two_bins,
 }
-"""Each condition: the container kind to localize and how to draw a scene of it."""
+"""Each condition and how to draw a scene of it (the scene says its container kind)."""
 
 
 def hard_case(condition: str, seed: int) -> RenderedScene:
     """The rendered scene number `seed` of a condition (deterministic)."""
-    _, recipe = CONDITIONS[condition]
-    kwargs = recipe(np.random.default_rng([seed, len(condition)]))
+    kwargs = CONDITIONS[condition](np.random.default_rng([seed, len(condition)]))
     return render_bin_scene(seed, **kwargs)

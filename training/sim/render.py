@@ -17,6 +17,7 @@ import open3d as o3d
 from service.core.geometry import invert, make_transform, project, rotation_z, transform_points
 from service.core.scene import Scene, View, write_scene
 from service.perception.heightmap import HeightmapGrid
+from service.perception.pipeline import depth_to_points
 from training.sim.parts import Part, quat_matrix
 
 
@@ -611,10 +612,8 @@ def workspace_clip(
     (inner size plus half the wall) and lower than `below_rim_m` under the rim."""
     depth = view.depth_m
     v, u = np.nonzero(depth > 0)
-    z = depth[v, u].astype(np.float64)
-    K = view.K
-    points_camera = np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], 1)
-    p = transform_points(invert(T_world_bin) @ view.T_world_camera, points_camera)
+    points_world, _ = depth_to_points(view, np.inf)
+    p = transform_points(invert(T_world_bin), points_world)
     half = np.array([geometry.length_m, geometry.width_m]) / 2 + geometry.wall_m / 2
     outside = (np.abs(p[:, :2]) > half).any(axis=1)
     drop = outside & (p[:, 2] < geometry.height_m - below_rim_m)

@@ -351,6 +351,7 @@ def rim_matches(
     tolerance = config.rim_match_tolerance_m
     lowest = np.percentile(tops, 1) + config.rim_above_floor_m / 2
     levels = np.arange(tops.max(), lowest, -config.rim_match_step_m)
+    inner_from, inner_to = config.rim_match_inside_m
     scored = []
     for rim in levels:
         at_rim = _integral(np.abs(top - rim) <= tolerance)
@@ -358,7 +359,6 @@ def rim_matches(
         for swap in (False, True):
             half = np.array(size[::-1] if swap else size) / 2
             edge = _ring_share(at_rim, half - grid_m, half + grid_m, grid_m)
-            inner_from, inner_to = config.rim_match_inside_m
             share = edge * _ring_share(below_rim, half + inner_from, half + inner_to, grid_m)
             i, j = np.unravel_index(np.argmax(share), share.shape)
             centre = lo + (np.array([i, j]) + 0.5) * grid_m

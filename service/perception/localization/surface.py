@@ -95,7 +95,7 @@ def localize_surface(
         size_m=size,
         measured=measured,
         fit_quality=confidence,
-        part_quality={"surface": round(support.sum() / max(inside.sum(), 1), 4)},
+        part_quality={"surface": float(support.sum() / count)},
         confidence=confidence,
         suspect=suspect,
         rmse_m=rmse,
