@@ -65,7 +65,7 @@ def test_train_flags_are_the_train_config_fields(monkeypatch):
     ("command", "words"),
     [
         (["graspd", "serve", "--help"], ["GRASPD_HTTP_PORT", "--grpc-tls-cert", "--no-warmup"]),
-        (["graspd", "preprocess", "--help"], ["GRASPD_MIN_FIT_QUALITY", "--rim-width"]),
+        (["graspd", "preprocess", "--help"], ["GRASPD_MIN_CONFIDENCE", "--rim-width"]),
         (["graspd", "detect", "--help"], ["GRASPD_URL", "--top-k"]),
         (["graspd-train", "--help"], ["GRASPD_TRAIN_STEPS", "--decay-every", "--checkpoint-every"]),
         (["graspd-eval", "--help"], ["precision", "benchmark"]),
