@@ -187,3 +187,16 @@ def _lift(z: float) -> np.ndarray:
     T = np.eye(4)
     T[2, 3] = z
     return T
+
+
+def test_the_surface_fit_is_deterministic():
+    """The same scene gives the same answer (HTTP and gRPC answers are compared exactly)."""
+    rendered = hard_case("flat surface", 2)
+    cloud = fuse_views(rendered.scene.views, 4.0)
+    poses = [
+        localize_surface(
+            cloud.points, rendered.scene.views, (None, None, None), None, LocalizationConfig()
+        ).T_world_bin
+        for _ in range(3)
+    ]
+    assert all(np.array_equal(poses[0], T) for T in poses)

@@ -1,13 +1,12 @@
 """A flat surface as the container (table, conveyor, pallet top): the support plane found by
-RANSAC and refined by least squares; the workspace on it from a given pose (its position and
-yaw kept, its height and tilt taken from the plane) or, without one, centred on the plane's
-data in view with x along the first camera's image x. Same bin-frame convention: origin on the
-surface at the workspace's centre, z up; no walls."""
+a seeded RANSAC and refined by least squares; the workspace on it from a given pose (its
+position and yaw kept, its height and tilt taken from the plane) or, without one, centred on
+the plane's data in view with x along the first camera's image x. Same bin-frame convention:
+origin on the surface at the workspace's centre, z up; no walls."""
 
 from __future__ import annotations
 
 import numpy as np
-import open3d as o3d
 
 from service.core.config import LocalizationConfig, SurfaceConfig
 from service.core.errors import BIN_FIT_SUSPECT, BinNotFoundError
@@ -15,6 +14,12 @@ from service.core.geometry import invert, make_transform, transform_points
 from service.core.scene import View
 from service.perception.localization.localize import BinFit, SizeHint
 from service.perception.pointcloud import voxel_downsample
+
+RANSAC_CHUNK = 64
+"""Plane hypotheses scored at once: bounds the (points x hypotheses) array to a few MB."""
+RANSAC_SCORED_POINTS = 4000
+"""Points each plane hypothesis is counted on: ranks planes carrying a fifth of the data or
+more as well as all the points would, at a fraction of the cost."""
 
 
 def localize_surface(
@@ -33,10 +38,7 @@ def localize_surface(
             f"surface not found: only {len(coarse)} points at {c.voxel_m * 100:g} cm "
             "resolution; the depth images show almost nothing"
         )
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(coarse))
-    o3d.utility.random.seed(0)
-    _, inliers = cloud.segment_plane(c.ransac_distance_m, 3, c.ransac_iterations)
-    on_plane = coarse[np.asarray(inliers)]
+    on_plane = coarse[ransac_plane(coarse, c.ransac_distance_m, c.ransac_iterations)]
     if len(on_plane) < c.min_plane_share * len(coarse):
         raise BinNotFoundError(
             f"surface not found: the largest plane carries {len(on_plane) / len(coarse):.0%} "
@@ -102,6 +104,31 @@ def localize_surface(
         visible_model_points=int(support.sum()),
         warnings=warnings,
     )
+
+
+def ransac_plane(points: np.ndarray, distance_m: float, iterations: int) -> np.ndarray:
+    """(N,) bool: the points within `distance_m` of the plane through three of them that has
+    the most such points (counted on a seeded sample of them), over `iterations` seeded
+    draws. Deterministic, unlike open3d's
+    parallel segment_plane, so the same scene always gives the same answer."""
+    rng = np.random.default_rng(0)
+    triplets = points[rng.integers(0, len(points), (iterations, 3))]
+    scored = points[rng.choice(len(points), min(len(points), RANSAC_SCORED_POINTS), False)]
+    normals = np.cross(triplets[:, 1] - triplets[:, 0], triplets[:, 2] - triplets[:, 0])
+    length = np.linalg.norm(normals, axis=1)
+    usable = length > 1e-12
+    normals = normals[usable] / length[usable, None]
+    offsets = -np.einsum("ij,ij->i", normals, triplets[usable, 0])
+    best, best_count = None, -1
+    for start in range(0, len(normals), RANSAC_CHUNK):
+        chunk = slice(start, start + RANSAC_CHUNK)
+        counts = (np.abs(scored @ normals[chunk].T + offsets[chunk]) <= distance_m).sum(axis=0)
+        k = int(np.argmax(counts))
+        if counts[k] > best_count:
+            best, best_count = start + k, int(counts[k])
+    if best is None:
+        return np.zeros(len(points), bool)
+    return np.abs(points @ normals[best] + offsets[best]) <= distance_m
 
 
 def _workspace_size(
