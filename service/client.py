@@ -7,6 +7,7 @@ onnxruntime.
     client = GraspdClient("http://127.0.0.1:8080")        # or "grpc://127.0.0.1:50051"
     response = client.detect("path/to/scene", DetectOptions(end_effectors=["suction"]))
     best = response.grasps[0].poses.world
+    in_cell = client.detect(load_request("path/to/images", cell="line-3"))  # a commissioned cell
 """
 
 from __future__ import annotations
@@ -32,19 +33,34 @@ class ClientError(GraspdError):
         self.kind, self.message, self.status = kind, message, status
 
 
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".npy")
+"""The files a folder without scene.json sends for its cell: the image formats a scene takes."""
+
+
 def load_request(
-    folder: str | Path, options: DetectOptions | None = None, request_id: str = ""
+    folder: str | Path,
+    options: DetectOptions | None = None,
+    request_id: str = "",
+    cell: str = "",
 ) -> DetectRequest:
-    """A DetectRequest carrying a scene folder's scene.json and the images it names."""
+    """A DetectRequest carrying a scene folder's scene.json and the images it names; for a
+    `cell`, a folder without scene.json sends only its image files (the cell's profile names
+    the ones it needs)."""
     folder = Path(folder)
-    raw = json.loads((folder / SCENE_FILE).read_text())
-    spec = parse_scene_spec(raw, str(folder / SCENE_FILE))
-    names = {name for v in spec.views for name in (v.color, v.depth)}
+    path = folder / SCENE_FILE
+    if cell and not path.is_file():
+        raw = None
+        names = {p.name for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES}
+    else:
+        raw = json.loads(path.read_text())
+        spec = parse_scene_spec(raw, str(path))
+        names = {name for v in spec.views for name in (v.color, v.depth)}
     return DetectRequest(
         request_id=request_id,
         scene=raw,
         images={name: (folder / name).read_bytes() for name in sorted(names)},
         options=options or DetectOptions(),
+        cell=cell,
     )
 
 

@@ -12,10 +12,11 @@ from service.api.schemas import DetectOptions
 from service.client import GraspdClient
 from service.core.config import SUPPORT_CLEARANCE_M, LocalizationConfig
 from service.core.errors import BIN_FIT_SUSPECT, BinNotFoundError
-from service.core.geometry import invert, transform_points
-from service.core.scene import Scene, load_scene, write_scene
+from service.core.geometry import invert, make_transform, rotation_z, transform_points
+from service.core.scene import PosePrior, Scene, load_scene, write_scene
 from service.grasping.detector import pose_matrix
-from service.perception.localization.localize import localize_bin
+from service.perception.localization.localize import judge, localize_bin
+from service.perception.localization.quality import fit_quality
 from service.perception.localization.surface import localize_surface
 from service.perception.pipeline import depth_to_points, fuse_views
 from training.sim.hard_cases import CONDITIONS, hard_case
@@ -74,6 +75,7 @@ def test_the_renderer_makes_the_hard_cases():
         "parts heaped above the rim",
         "shallow tray",
         "two bins side by side",
+        "dark tapered tote filling the view, clipped",
     ],
 )
 def test_hard_cases_localize(name):
@@ -82,6 +84,59 @@ def test_hard_cases_localize(name):
         fit = localize(rendered)
         metres, degrees = pose_error(fit.T_world_bin, rendered.T_world_bin)
         assert metres <= 0.01 and degrees <= 1.0, (seed, metres, degrees)
+
+
+def test_a_tapered_totes_lean_is_measured():
+    """Within 2 degrees (0.035 m per m): over the 6 cm wall band the model then departs from
+    the wall by 2 mm at most."""
+    for seed in (0, 1):
+        rendered = hard_case("dark tapered tote filling the view, clipped", seed)
+        lean = rendered.geometry.taper_m / rendered.geometry.height_m
+        assert localize(rendered).wall_slope == pytest.approx(lean, abs=0.035)
+    assert localize(hard_case("plain", 0)).wall_slope < 0.02
+
+
+def test_a_bin_with_one_end_out_of_view_does_not_slide():
+    """Seed 29: one end out of view, the other's wall seen edge-on; no fitted data faces along
+    the bin's length, and ICP alone slid the bin 14 cm along it."""
+    rendered = hard_case("rim out of view on one side", 29)
+    metres, degrees = pose_error(localize(rendered).T_world_bin, rendered.T_world_bin)
+    assert metres <= 0.01 and degrees <= 1.0
+
+
+def test_a_bin_placed_beside_the_real_one_is_doubted():
+    """The real bin's rim on one side, the ground seen past the rest: a doubt, and the
+    confidence halved."""
+    rendered = hard_case("plain", 0)
+    config = LocalizationConfig()
+    beside = rendered.T_world_bin @ make_transform(np.eye(3), [0.0, 0.415, 0.0])
+    size = rendered.scene.bin_size_m
+    check = fit_quality(beside, size, rendered.scene.views, config)
+    confidence, doubts = judge(check, config)
+    assert check.worst_side is not None and check.worst_side[1] < 0.5
+    assert any("see past its rim" in d for d in doubts)
+    assert confidence <= 0.5 * min(check.parts.values())
+    right = fit_quality(rendered.T_world_bin, size, rendered.scene.views, config)
+    assert judge(right, config)[1] == []
+
+
+def test_near_a_cells_prior_and_beyond_its_window():
+    rendered = hard_case("dark tapered tote filling the view, clipped", 2)
+    scene = rendered.scene
+    cloud = fuse_views(scene.views, 4.0)
+    moved = rendered.T_world_bin @ make_transform(rotation_z(np.radians(1.5)), [0.015, -0.01, 0])
+    fit = localize_bin(
+        cloud.points, cloud.view_ids, scene.views, scene.bin_size_m,
+        prior=PosePrior(moved, 0.05, np.radians(5)),
+    )  # fmt: skip
+    metres, degrees = pose_error(fit.T_world_bin, rendered.T_world_bin)
+    assert metres <= 0.01 and degrees <= 1.0 and not fit.suspect
+    away = rendered.T_world_bin @ make_transform(np.eye(3), [0.25, 0.0, 0.0])
+    with pytest.raises(BinNotFoundError, match="window"):
+        localize_bin(
+            cloud.points, cloud.view_ids, scene.views, scene.bin_size_m,
+            prior=PosePrior(away, 0.05, np.radians(5)),
+        )  # fmt: skip
 
 
 def test_the_real_cells_tote_is_never_silently_wrong():

@@ -13,6 +13,7 @@ from pydantic import (
     PlainSerializer,
     WithJsonSchema,
     field_validator,
+    model_validator,
 )
 
 from service.core.errors import ErrorKind
@@ -116,14 +117,31 @@ class DetectOptions(_Message):
 
 
 class DetectRequest(_Message):
-    """A scene (scene.json as an object, images by file name, base64) and options."""
+    """A scene (scene.json as an object, images by file name, base64) and options; or a cell
+    and its images."""
 
     request_id: str = Field(default="", max_length=128, description="echoed; made up when empty")
-    scene: dict[str, Any] = Field(description="the content of scene.json (scene format v1)")
+    scene: dict[str, Any] | None = Field(
+        default=None,
+        description="the content of scene.json (scene format v1); with a cell it may be left "
+        "out, or give only what differs from the cell's profile",
+    )
     images: dict[str, Base64] = Field(
         default_factory=dict, description="the image files scene.json names, base64"
     )
     options: DetectOptions = Field(default_factory=DetectOptions)
+    cell: str = Field(
+        default="",
+        max_length=64,
+        description="a commissioned cell (GET /v1/cells): its profile gives the cameras, the "
+        "container, the bin's expected pose and the end effectors",
+    )
+
+    @model_validator(mode="after")
+    def _scene_or_cell(self) -> DetectRequest:
+        if self.scene is None and not self.cell:
+            raise ValueError("a request needs a scene (scene.json) or a cell")
+        return self
 
 
 class Poses(_Message):

@@ -1,4 +1,4 @@
-"""`graspd` command line: one program, one subcommand per job (serve, detect, preprocess).
+"""`graspd` command line: one program, one subcommand per job (serve, detect, preprocess, cell).
 
 Exit statuses come from the error kinds (service.core.errors): 0 ok, 2 the scene, request or an
 option refused, 3 bin not found, 4 the server busy, unreachable or failing."""
@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from service.api.schemas import DEFAULT_MIN_DISTANCE_M, DEFAULT_TOP_K
+from service.cli.commission import add_cell_parser
 from service.cli.options import OptionError, add_settings_flags, settings_from_flags
 from service.core.config import LocalizationConfig, PipelineConfig
 from service.core.errors import EXIT_REFUSED, BinNotFoundError, GraspdError
@@ -224,6 +225,12 @@ def _detect_parser(sub: argparse._SubParsersAction) -> None:
         default=DEFAULT_MIN_DISTANCE_M,
         help="least distance (m) between grasps",
     )
+    p.add_argument(
+        "--cell",
+        default="",
+        help="the commissioned cell the scene comes from (the server's --cells); the folder "
+        "may then hold only the images its profile names",
+    )
     p.add_argument("--json", action="store_true", help="print the response as JSON")
     p.add_argument("--picture", type=Path, help="write the image with the grasps drawn (PNG)")
     p.add_argument("--timeout", type=float, default=30.0, help="seconds to wait")
@@ -245,7 +252,7 @@ def _run_detect(args: argparse.Namespace) -> int:
             min_distance_m=args.min_distance,
             picture=True if args.picture else None,
         )
-        request = load_request(args.scene or sample_scene_dir(), options)
+        request = load_request(args.scene or sample_scene_dir(), options, cell=args.cell)
         client = GraspdClient(args.url, api_key=args.api_key, timeout_s=args.timeout)
     except ValidationError as exc:
         raise OptionError(describe_validation_error(exc)) from None
@@ -297,12 +304,14 @@ def build_parser() -> argparse.ArgumentParser:
         prog="graspd",
         description="Grasp detection for bin picking: RGB-D scenes in, ranked 6-DoF suction "
         "and two-finger grasps out. `graspd serve` runs the HTTP and gRPC service; "
-        "`graspd detect` asks one; `graspd preprocess` shows what the pipeline makes of a scene.",
+        "`graspd detect` asks one; `graspd preprocess` shows what the pipeline makes of a scene; "
+        "`graspd cell` commissions a cell.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
     _serve_parser(sub)
     _detect_parser(sub)
     _preprocess_parser(sub)
+    add_cell_parser(sub)
     return parser
 
 

@@ -15,6 +15,9 @@ SUPPORT_CLEARANCE_M = 0.004
 surface: z = 0 in the bin frame once localized) is on the support, not on a part, and is never
 returned, whatever the scorer: above depth noise plus the fit's height error (about 1-2 mm
 each), so parts lying flat that stand at least this high stay pickable."""
+SQUARE_BIN_M = 0.02
+"""A bin whose length and width differ by less than this is square to the robot: its pose is
+the same modulo a quarter turn (the rival distance cannot tell the two apart)."""
 PAPER_NUM_POINTS = 8192
 """The paper's point count (its Fig. 10), against which runs state their deviation."""
 
@@ -271,7 +274,13 @@ class RefineConfig(_Config):
     normal_radius_m: float = Field(0.02, gt=0, description="fine normals: neighbourhood")
     normal_neighbors: int = Field(12, ge=3, description="fine normals: most neighbours")
     target_max_distance_m: float = Field(
-        0.04, gt=0, description="data farther than this from every model point is not fitted"
+        0.04, gt=0, description="data farther than this from every model point is not fitted ..."
+    )
+    target_max_height_share: float = Field(
+        0.5,
+        gt=0,
+        description="... nor farther than this share of the bin's height: around a shallow "
+        "tray the ground lies within 4 cm of its rim, and facing up as the rim does",
     )
     target_min_normal_cos: float = Field(
         0.5,
@@ -282,6 +291,40 @@ class RefineConfig(_Config):
         (0.03, 0.01, 0.005), min_length=1, description="ICP correspondence distances, in turn"
     )
     icp_iterations: int = Field(20, ge=1, description="ICP iterations per distance")
+    level_below_height_m: float = Field(
+        0.12,
+        gt=0,
+        description="a bin this shallow (two wall bands) is levelled on its floor after ICP: "
+        "its short walls hold the tilt loosely (trays came out tilted by up to 2.8 degrees)",
+    )
+    level_inset_m: float = Field(
+        0.02, ge=0, description="the floor is levelled on data this far inside the walls ..."
+    )
+    level_band_m: float = Field(0.01, gt=0, description="... within this of the fitted floor ...")
+    level_inlier_m: float = Field(
+        0.003, gt=0, description="... refitted on the data within this of the plane ..."
+    )
+    level_min_points: int = Field(
+        300, ge=3, description="... when at least this many points of the floor are seen ..."
+    )
+    level_stride: int = Field(
+        4, ge=1, description="... taking every this many points of the cloud (for speed) ..."
+    )
+    level_max_rad: float = Field(
+        math.radians(4),
+        gt=0,
+        description="... and by at most this tilt (more: the data is not the floor)",
+    )
+    axis_facing_cos: float = Field(
+        0.7, ge=0, le=1, description="fitted data facing within 45 degrees of a bin axis ..."
+    )
+    min_axis_points: int = Field(
+        2,
+        ge=0,
+        description="... fewer than this many, and ICP's move along that axis is judged "
+        "against keeping the first pose's position there (nothing may hold it: the rim's flat "
+        "top lets it slide; or the rim's edges pull it right, as in a dark bin)",
+    )
     icp_min_correspondences: int = Field(
         30, ge=3, description="fewer matches at a distance: stop refining"
     )
@@ -311,6 +354,24 @@ class RefineConfig(_Config):
     rim_edge_percentile: float = Field(
         3.0, ge=0, le=100, description="... whose inner edge is this percentile of their offsets"
     )
+    slope_search_m: float = Field(
+        0.025,
+        gt=0,
+        description="a tapered wall's lean is measured from inner-face data this close to the "
+        "first pose's wall (its shift and the lean over the wall band)",
+    )
+    slope_band_m: float = Field(
+        0.01, gt=0, description="... in depth bands of this below the rim ..."
+    )
+    min_slope_band_points: int = Field(
+        8, ge=1, description="... each with at least this many points ..."
+    )
+    max_wall_slope: float = Field(
+        0.25,
+        ge=0,
+        description="... and at most this lean (m per m of height, 14 degrees): totes' draft "
+        "is 2-10 degrees",
+    )
 
 
 class FitQualityConfig(_Config):
@@ -320,7 +381,14 @@ class FitQualityConfig(_Config):
         0.02, gt=0, description="a reading this much nearer than a model point hides it"
     )
     min_facing_cos: float = Field(
-        0.3, description="model points seen more obliquely than 73 degrees are not judged"
+        0.3, description="model points seen more obliquely than 73 degrees are not judged ..."
+    )
+    see_through_m: float = Field(
+        0.05,
+        gt=0,
+        description="... unless the reading there lies this far beyond them along the ray: the "
+        "camera sees past where the model puts a surface (a 5 mm misfit seen at 84 degrees "
+        "is under 5 cm)",
     )
     min_camera_distance_m: float = Field(
         0.05, gt=0, description="model points nearer the camera than this are not judged"
@@ -330,6 +398,24 @@ class FitQualityConfig(_Config):
     )
     min_visible_model_points: int = Field(
         50, ge=1, description="fewer visible model points: the fitted bin is out of view"
+    )
+    min_side_stations: int = Field(
+        10, ge=1, description="a side of the rim seen at this many stations is judged alone ..."
+    )
+    facing_axis_cos: float = Field(
+        0.7,
+        ge=0,
+        le=1,
+        description="a visible wall point facing within 45 degrees of a bin axis confirms the "
+        "position along it (with the rim's ends: along an axis neither confirms, a fit is "
+        "suspect)",
+    )
+    min_side_share: float = Field(
+        0.5,
+        ge=0,
+        le=1,
+        description="... and a side less often on the data than this makes the fit suspect: "
+        "the cameras see past the rim there",
     )
 
 
@@ -363,6 +449,72 @@ class SurfaceConfig(_Config):
     min_height_m: float = Field(0.05, gt=0, description="... and at least this")
 
 
+class MeshConfig(_Config):
+    """A container given as a mesh: sampled, then registered by FPFH features and RANSAC, and
+    refined by ICP (localization.mesh_fit)."""
+
+    spacing_m: float = Field(
+        0.01, gt=0, description="distance between points sampled on it (as the box model's)"
+    )
+    max_points: int = Field(
+        200_000, ge=100, description="most points sampled: a huge mesh must not take the memory"
+    )
+    floor_band_m: float = Field(
+        0.01,
+        gt=0,
+        description="samples this close to the mesh's lowest point are its floor, which must "
+        "face up (else every normal is turned)",
+    )
+    voxel_m: float = Field(
+        0.02,
+        gt=0,
+        description="voxel of both clouds the features are computed on (1.5 and 1 cm found "
+        "the divided bin of the tests less often)",
+    )
+    normal_radius_m: float = Field(0.04, gt=0, description="normals for the features: 2 voxels")
+    feature_radius_m: float = Field(
+        0.1, gt=0, description="FPFH neighbourhood: 5 voxels, enough to see a corner"
+    )
+    feature_max_nn: int = Field(100, ge=10, description="FPFH most neighbours")
+    ransac_distance_m: float = Field(0.03, gt=0, description="RANSAC inlier distance: 1.5 voxels")
+    ransac_iterations: int = Field(100_000, ge=1, description="RANSAC most iterations")
+    ransac_runs: int = Field(
+        3,
+        ge=1,
+        description="RANSAC runs, each seeded differently; the best judged fit wins (one run "
+        "misses the container in about a third of cluttered scenes)",
+    )
+    ransac_confidence: float = Field(0.999, gt=0, lt=1, description="RANSAC stopping confidence")
+    edge_length_ratio: float = Field(
+        0.9, gt=0, lt=1, description="RANSAC: matched triangles' edges agree within this ratio"
+    )
+    near_margin_m: float = Field(
+        0.03, gt=0, description="data this close to the mesh's box at the first pose is fitted"
+    )
+    icp_max_points: int = Field(
+        4000,
+        ge=100,
+        description="ICP fits at most this many of those points (a seeded sample): a mesh "
+        "spans the whole container, floor and parts included, not just a rim and wall band",
+    )
+    floor_min_normal_cos: float = Field(
+        0.8,
+        ge=0,
+        le=1,
+        description="mesh samples facing up within 37 degrees are judged as floor (support), "
+        "the rest as walls",
+    )
+    suspect_confidence: float = Field(
+        0.8,
+        ge=0,
+        le=1,
+        description="a mesh fit less sure than this is suspect: a mesh has no rim to judge it "
+        "by, so its walls and floor must fit better than a box's to be sure (right fits of "
+        "the divided bins scored 0.92-1.0, a wrong one 0.67)",
+    )
+    seed: int = Field(0, description="seed of the sampling and of RANSAC")
+
+
 class LocalizationConfig(_Config):
     """Bin localization: coarse rim search, then ICP of a rim-and-walls model, then the fit
     judged against the depth images. The first five are the settings a cell may need."""
@@ -394,7 +546,8 @@ class LocalizationConfig(_Config):
         ge=0,
         le=1,
         description="the confidence is multiplied by this when only one part of the bin is "
-        "seen, and again when its floor is nowhere on the data",
+        "seen, again when its floor is nowhere on the data, and again when the cameras see "
+        "past a side of its rim while its size was given",
     )
     min_floor_seen: float = Field(
         0.05,
@@ -416,11 +569,18 @@ class LocalizationConfig(_Config):
     rival_angle_rad: float = Field(
         math.radians(2), gt=0, description="... or turned by more than this"
     )
+    prior_passes: int = Field(
+        2,
+        ge=1,
+        description="ICP runs from a cell's commissioned pose, each from the last one's fit: "
+        "the second starts close enough to settle the yaw",
+    )
     search: RimSearchConfig = RimSearchConfig()
     model: BinModelConfig = BinModelConfig()
     refine: RefineConfig = RefineConfig()
     quality: FitQualityConfig = FitQualityConfig()
     surface: SurfaceConfig = SurfaceConfig()
+    mesh: MeshConfig = MeshConfig()
 
 
 class PipelineConfig(_Config):

@@ -1,11 +1,16 @@
 """The one list of error kinds, with the HTTP status, gRPC code and command-line exit status of
-each, and the exceptions that carry them. Both servers, the client and the CLIs read them here."""
+each, the exceptions that carry them, and how a JSON message's problems are named. Both servers,
+the client and the CLIs read them here."""
 
 from __future__ import annotations
 
+import json
 from enum import StrEnum
+from typing import TypeVar
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
+
+M = TypeVar("M", bound=BaseModel)
 
 EXIT_REFUSED, EXIT_BIN_NOT_FOUND, EXIT_FAILED = 2, 3, 4
 """Exit statuses of the commands: the scene, request or option refused; no bin found; the
@@ -53,6 +58,13 @@ class ErrorKind(StrEnum):
         "FAILED_PRECONDITION",
         EXIT_BIN_NOT_FOUND,
         "no bin localized (all-zero or NaN depth, no rim in view, ...)",
+    )
+    UNKNOWN_CELL = (
+        "unknown_cell",
+        404,
+        "NOT_FOUND",
+        EXIT_REFUSED,
+        "the request names a cell the server has no valid profile for (GET /v1/cells lists them)",
     )
     PAYLOAD_TOO_LARGE = (
         "payload_too_large",
@@ -125,6 +137,24 @@ def describe_validation_error(exc: ValidationError) -> str:
     return "; ".join(problems)
 
 
+def parse_json_model(
+    raw: bytes | str | dict, where: str, model: type[M], error: type[GraspdError]
+) -> M:
+    """`model` validated from JSON text (or an already parsed object); `error` (a GraspdError)
+    naming `where`, the field and the problem."""
+    if not isinstance(raw, dict):
+        try:
+            raw = json.loads(raw)
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise error(f"{where}: not valid JSON ({exc})") from exc
+    if not isinstance(raw, dict):
+        raise error(f"{where}: expected a JSON object, got {type(raw).__name__}")
+    try:
+        return model.model_validate(raw)
+    except ValidationError as exc:
+        raise error(f"{where}: {describe_validation_error(exc)}") from exc
+
+
 class GraspdError(Exception):
     """Base of every error graspd reports; a fault of its own unless a subclass says otherwise."""
 
@@ -141,6 +171,18 @@ class RequestError(GraspdError):
     """A request is malformed (missing or mistyped fields, options out of range)."""
 
     kind = ErrorKind.INVALID_REQUEST
+
+
+class CellProfileError(GraspdError):
+    """A cell profile file is malformed: names the file, the field and what was expected."""
+
+    kind = ErrorKind.INVALID_REQUEST
+
+
+class UnknownCellError(GraspdError):
+    """A request names a cell the server has no valid profile for."""
+
+    kind = ErrorKind.UNKNOWN_CELL
 
 
 class BinNotFoundError(GraspdError):

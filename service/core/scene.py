@@ -16,9 +16,10 @@ from typing import Literal
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from service.core.errors import SceneError, describe_validation_error
+from service.core.bin_mesh import BinMesh
+from service.core.errors import SceneError, parse_json_model
 from service.core.geometry import is_rigid
 
 SCENE_FILE = "scene.json"
@@ -45,7 +46,8 @@ class Intrinsics(BaseModel):
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
 
-def _check_rigid(value: list[list[float]] | None) -> list[list[float]] | None:
+def check_rigid(value: list[list[float]] | None) -> list[list[float]] | None:
+    """A pydantic validator: None, or a 4x4 rigid transform."""
     if value is None:
         return value
     T = np.asarray(value, dtype=float)
@@ -77,12 +79,13 @@ class ViewSpec(BaseModel):
     camera_to_world: list[list[float]] | None = None
 
     check_paths = field_validator("color", "depth")(_check_relative_path)
-    check_rigid = field_validator("camera_to_world", mode="after")(_check_rigid)
+    check_rigid = field_validator("camera_to_world", mode="after")(check_rigid)
 
 
-Container = Literal["bin", "surface"]
-"""What holds the parts: a bin (walls and a rim; trays are shallow bins) or a flat surface
-(table, conveyor, pallet top: a support plane, no walls)."""
+Container = Literal["bin", "tray", "surface"]
+"""What holds the parts: a bin (walls and a rim), a tray (a shallow bin, whose fit is always
+levelled on its floor) or a flat surface (table, conveyor, pallet top: a support plane, no
+walls)."""
 
 
 class BinSpec(BaseModel):
@@ -109,7 +112,7 @@ class SceneSpec(BaseModel):
     bin: BinSpec | None = None
     bin_pose: list[list[float]] | None = None
 
-    check_rigid = field_validator("bin_pose", mode="after")(_check_rigid)
+    check_rigid = field_validator("bin_pose", mode="after")(check_rigid)
 
     @model_validator(mode="after")
     def _extrinsics_for_several_views(self) -> SceneSpec:
@@ -143,6 +146,19 @@ class View:
 
 
 @dataclass(frozen=True)
+class PosePrior:
+    """Where a commissioned cell expects its bin (service.core.cell): localization starts there
+    and answers only within the window."""
+
+    T_world_bin: np.ndarray
+    """(4, 4) bin -> world as commissioned."""
+    window_m: float
+    """The bin may have moved this far from it ..."""
+    window_rad: float
+    """... and turned this much about its vertical."""
+
+
+@dataclass(frozen=True)
 class Scene:
     """A decoded, validated scene."""
 
@@ -153,6 +169,10 @@ class Scene:
     """(4, 4) bin -> world when the caller gave it; a bin's localization is then skipped, a
     surface's plane still sets its height and tilt."""
     container: Container = "bin"
+    pose_prior: PosePrior | None = None
+    """Where a cell profile expects the bin when no pose is given: localization starts there."""
+    bin_mesh: BinMesh | None = None
+    """The cell's container as a mesh: registered in place of the box model."""
     source: str = "scene"
     extra: dict = field(default_factory=dict)
     """Keys of scene.json this reader ignores (e.g. `reference`), kept for tests and tools."""
@@ -165,17 +185,7 @@ def sample_scene_dir() -> Path:
 
 def parse_scene_spec(raw: bytes | str | dict, where: str = SCENE_FILE) -> SceneSpec:
     """Validate scene.json content; `where` names it in errors."""
-    if not isinstance(raw, dict):
-        try:
-            raw = json.loads(raw)
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise SceneError(f"{where}: not valid JSON ({exc})") from exc
-    if not isinstance(raw, dict):
-        raise SceneError(f"{where}: expected a JSON object, got {type(raw).__name__}")
-    try:
-        return SceneSpec.model_validate(raw)
-    except ValidationError as exc:
-        raise SceneError(f"{where}: {describe_validation_error(exc)}") from exc
+    return parse_json_model(raw, where, SceneSpec, SceneError)
 
 
 def decode_color(data: bytes, where: str) -> np.ndarray:

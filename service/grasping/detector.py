@@ -12,7 +12,7 @@ import io
 import logging
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -33,7 +33,14 @@ from service.api.schemas import (
     ScorerInfo,
     Vector3,
 )
-from service.core.config import SUPPORT_CLEARANCE_M, EndEffectorConfig, ScorerPolicy
+from service.core.cell import Cell, Workspace
+from service.core.config import (
+    SUPPORT_CLEARANCE_M,
+    EndEffectorConfig,
+    ScorerPolicy,
+    SuctionCup,
+    TwoFingerGripper,
+)
 from service.core.errors import DeadlineExceededError, RequestError, SceneError
 from service.core.geometry import (
     invert,
@@ -121,8 +128,12 @@ class Detector:
             for e in END_EFFECTORS
         }
 
-    def detect(self, request: DetectRequest, deadline: float | None = None) -> DetectResponse:
-        """Ranked grasps for one request; `deadline` is a time.monotonic() value."""
+    def detect(
+        self, request: DetectRequest, cell: Cell | None = None, deadline: float | None = None
+    ) -> DetectResponse:
+        """Ranked grasps for one request, in its cell if it names one (the profile completes
+        the scene, sets the end effectors and bounds the grasps to its workspace); `deadline` is
+        a time.monotonic() value."""
         start = time.perf_counter()
         options = request.options
         wanted = options.end_effectors or list(END_EFFECTORS)
@@ -134,7 +145,9 @@ class Detector:
         timings: dict[str, float] = {}
 
         t = time.perf_counter()
-        scene = scene_from_request(request)
+        scene = scene_from_request(request, cell)
+        effectors = self.effectors if cell is None else cell.profile.end_effectors
+        workspace = None if cell is None else cell.profile.workspace
         view_index = options.camera_view or 0
         if view_index >= len(scene.views):
             raise RequestError(
@@ -151,9 +164,9 @@ class Detector:
         for effector in dict.fromkeys(wanted):
             t = time.perf_counter()
             poses = (
-                self._suction(result, top_k, spacing)
+                self._suction(result, effectors.suction, workspace, top_k, spacing)
                 if effector == "suction"
-                else self._gripper(result, top_k, spacing)
+                else self._gripper(result, effectors.gripper, workspace, top_k, spacing)
             )
             candidates += poses
             timings[effector] = _ms(t)
@@ -190,21 +203,28 @@ class Detector:
             picture_png=picture,
         )
 
-    def _suction(self, result: PreprocessResult, top_k: int, spacing: float) -> list[GraspPose]:
+    def _suction(
+        self,
+        result: PreprocessResult,
+        cup: SuctionCup,
+        workspace: Workspace | None,
+        top_k: int,
+        spacing: float,
+    ) -> list[GraspPose]:
         i = result.sample
         points, normals = result.points_bin[i], result.normals_bin[i]
         if "suction" in self.models:
             scores = self.models["suction"].network.scores(points, result.colors[i], normals)
         else:
-            scores = suction_scores(
-                result.points_bin, result.normals_bin, i, self.effectors.suction
-            )
+            scores = suction_scores(result.points_bin, result.normals_bin, i, cup)
         order = np.argsort(-scores, kind="stable")[:CANDIDATES]
         order = order[scores[order] > 0]
         R = suction_rotations(normals[order].astype(np.float64))
         contact = points[order].astype(np.float64)
-        clear = suction_clear_of_walls(contact, R, result.bin_size_m, self.effectors.suction)
+        clear = suction_clear_of_walls(contact, R, result.bin_size_m, cup)
         clear &= contact[:, 2] > SUPPORT_CLEARANCE_M
+        if workspace is not None:
+            clear &= workspace.contains(contact)
         kept = spread_out(contact, np.flatnonzero(clear), spacing, top_k)
         return [
             GraspPose(
@@ -213,10 +233,16 @@ class Detector:
             for j in kept
         ]
 
-    def _gripper(self, result: PreprocessResult, top_k: int, spacing: float) -> list[GraspPose]:
+    def _gripper(
+        self,
+        result: PreprocessResult,
+        gripper: TwoFingerGripper,
+        workspace: Workspace | None,
+        top_k: int,
+        spacing: float,
+    ) -> list[GraspPose]:
         i = result.sample
         points = result.points_bin[i]
-        gripper = self.effectors.gripper
         grid, height = occupancy_heightmap(result.points_bin, result.bin_size_m)
         if "gripper" in self.models:
             scores = self.models["gripper"].network.scores(
@@ -233,6 +259,8 @@ class Detector:
         clear = gripper_clear_of_walls(centre, theta, width, result.bin_size_m, gripper)
         clear &= depth >= gripper.min_depth_m
         clear &= contact[:, 2] > SUPPORT_CLEARANCE_M
+        if workspace is not None:
+            clear &= workspace.contains(contact)
         kept = spread_out(centre, np.flatnonzero(clear), spacing, top_k)
         return [
             GraspPose(
@@ -247,9 +275,10 @@ class Detector:
         ]
 
 
-def scene_from_request(request: DetectRequest) -> Scene:
-    """The request's scene, with the options' bin size and pose in place of scene.json's."""
-    raw = dict(request.scene)
+def scene_from_request(request: DetectRequest, cell: Cell | None = None) -> Scene:
+    """The request's scene, completed from its cell's profile, with the options' bin size and
+    pose in place of scene.json's; without a pose, the profile's prior (and its mesh)."""
+    raw = dict(request.scene or {}) if cell is None else cell.profile.scene_json(request.scene)
     options = request.options
     if options.bin_size is not None:
         given = {k: v for k, v in options.bin_size.model_dump().items() if v is not None}
@@ -265,7 +294,10 @@ def scene_from_request(request: DetectRequest) -> Scene:
             f"images: {', '.join(sorted(set(missing)))} named in the scene but not uploaded "
             f"(uploaded: {', '.join(sorted(request.images)) or 'none'})"
         )
-    return build_scene(spec, lambda name: request.images[name], "images")
+    scene = build_scene(spec, lambda name: request.images[name], "images")
+    if cell is not None and scene.T_world_bin is None:
+        scene = replace(scene, pose_prior=cell.profile.prior(), bin_mesh=cell.mesh)
+    return scene
 
 
 def pose_matrix(pose: Pose) -> np.ndarray:

@@ -23,14 +23,19 @@ def project(view: View, points_world: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def draw_bin(
-    view: View, T_world_bin: np.ndarray, size_m: tuple[float, float, float]
+    view: View,
+    T_world_bin: np.ndarray,
+    size_m: tuple[float, float, float],
+    wall_slope: float = 0.0,
+    caption: str = "",
 ) -> Image.Image:
-    """The colour image with the bin's opening (green), inner floor (yellow), its corners'
-    vertical edges and the bin frame's axes (x red, y green, z blue, 10 cm)."""
+    """The colour image with the bin's opening (green), inner floor (yellow; smaller by the
+    walls' lean), its corners' edges, the bin frame's axes (x red, y green, z blue, 10 cm) and
+    a caption in the top left corner."""
     L, W, H = size_m
     corners = np.array([[-L / 2, -W / 2], [L / 2, -W / 2], [L / 2, W / 2], [-L / 2, W / 2]])
     rim = np.c_[corners, np.full(4, H)]
-    floor = np.c_[corners, np.zeros(4)]
+    floor = np.c_[corners - np.sign(corners) * wall_slope * H, np.zeros(4)]
     axes = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]], float)
     image = Image.fromarray(view.color).convert("RGB")
     pen = ImageDraw.Draw(image)
@@ -47,6 +52,9 @@ def draw_bin(
         line(floor[i], rim[i], FLOOR_COLOR)
     for k in range(3):
         line(axes[0], axes[k + 1], AXES_COLORS[k])
+    if caption:
+        font = ImageFont.load_default(size=max(12, image.width // 45))
+        pen.text((8, 6), caption, fill=(255, 255, 255), font=font, stroke_width=2, stroke_fill=0)
     return image
 
 

@@ -3,8 +3,10 @@
 Stages (each a pure function, each timed by `preprocess`):
 1. points:   depth -> points per view, invalid readings dropped, colours attached, to world;
              several calibrated views fuse by concatenation in the world frame;
-2. localize: `T_world_bin` (localization module), or the pose the caller gave; a flat
-             surface's support plane (localization.surface), under the given pose if any;
+2. localize: `T_world_bin` (localization module; a cell's mesh by localization.mesh_fit),
+             near a cell's commissioned pose if it has one, or the pose the caller gave; a
+             flat surface's support plane (localization.surface), under the given or
+             commissioned pose if any;
 3. crop:     to the bin frame, cropped to the inner volume;
 4. voxel:    2 mm voxel downsampling (mean position and colour);
 5. outliers: statistical outlier removal;
@@ -28,7 +30,13 @@ from service.core.config import PipelineConfig, PreprocessConfig
 from service.core.errors import BinNotFoundError
 from service.core.geometry import invert, transform_points
 from service.core.scene import Scene, View
-from service.perception.localization.localize import BinFit, bin_size_in_frame, localize_bin
+from service.perception.localization.localize import (
+    BinFit,
+    bin_size_in_frame,
+    localize_bin,
+    tray_config,
+)
+from service.perception.localization.mesh_fit import localize_mesh
 from service.perception.localization.surface import localize_surface
 from service.perception.pointcloud import (
     estimate_normals,
@@ -153,14 +161,35 @@ def preprocess(scene: Scene, config: PipelineConfig | None = None) -> Preprocess
 
     with clock.stage("localize"):
         if scene.container == "surface":
+            prior = scene.pose_prior
+            T_near = scene.T_world_bin if prior is None else prior.T_world_bin
             fit = localize_surface(
-                world.points, scene.views, scene.bin_size_m, scene.T_world_bin, config.localization
+                world.points, scene.views, scene.bin_size_m, T_near, config.localization
+            )
+            T_world_bin, size = fit.T_world_bin, fit.size_m
+            warnings += fit.warnings
+        elif scene.T_world_bin is None and scene.bin_mesh is not None:
+            fit = localize_mesh(
+                world.points,
+                world.view_ids,
+                scene.views,
+                scene.bin_mesh,
+                config.localization,
+                scene.pose_prior,
             )
             T_world_bin, size = fit.T_world_bin, fit.size_m
             warnings += fit.warnings
         elif scene.T_world_bin is None:
+            localization = config.localization
+            if scene.container == "tray":
+                localization = tray_config(localization)
             fit = localize_bin(
-                world.points, world.view_ids, scene.views, scene.bin_size_m, config.localization
+                world.points,
+                world.view_ids,
+                scene.views,
+                scene.bin_size_m,
+                localization,
+                scene.pose_prior,
             )
             T_world_bin, size = fit.T_world_bin, fit.size_m
             warnings += fit.warnings

@@ -1,5 +1,5 @@
-"""What the HTTP and gRPC interfaces share: the detector, the work queue, metrics, the API key,
-readiness, deadlines and one log line per request."""
+"""What the HTTP and gRPC interfaces share: the detector, the cell profiles, the work queue,
+metrics, the API key, readiness, deadlines and one log line per request."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from concurrent.futures import Future
 from service.api.schemas import DetectOptions, DetectRequest, DetectResponse
 from service.core.errors import BIN_FIT_SUSPECT, ErrorKind, GraspdError
 from service.grasping.detector import Detector
+from service.serve.cells import CellRegistry
 from service.serve.job_queue import JobQueue
 from service.serve.metrics import Metrics
 from service.serve.settings import ServerSettings
@@ -33,6 +34,7 @@ class GraspService:
             threads=settings.threads,
             device=settings.device,
         )
+        self.cells = CellRegistry(settings.cells)
         self.queue = JobQueue(settings.workers, settings.queue)
 
     def authorized(self, key: str | None) -> bool:
@@ -48,8 +50,10 @@ class GraspService:
         return time.monotonic() + (limit if timeout_s is None else min(timeout_s, limit))
 
     def submit(self, request: DetectRequest, deadline: float) -> Future:
-        """Queue a detection; raises BusyError at once when the queue is full."""
-        future = self.queue.submit(self.detector.detect, request, deadline=deadline)
+        """Queue a detection; raises UnknownCellError for a cell it has no profile for and
+        BusyError when the queue is full, both at once."""
+        cell = self.cells.get(request.cell) if request.cell else None
+        future = self.queue.submit(self.detector.detect, request, cell, deadline=deadline)
         self.metrics.in_flight.set(self.queue.in_flight)
         future.add_done_callback(lambda _: self.metrics.in_flight.set(self.queue.in_flight))
         return future
@@ -61,6 +65,7 @@ class GraspService:
         started: float,
         response: DetectResponse | None = None,
         error: GraspdError | None = None,
+        cell: str = "",
     ) -> None:
         """Metrics and one log line per request."""
         seconds = time.perf_counter() - started
@@ -71,6 +76,7 @@ class GraspService:
                 extra={
                     "interface": interface,
                     "request_id": response.request_id,
+                    "cell": cell,
                     "outcome": "ok",
                     "grasps": len(response.grasps),
                     "ms": round(seconds * 1000, 1),
@@ -82,6 +88,7 @@ class GraspService:
                     extra={
                         "interface": interface,
                         "request_id": response.request_id,
+                        "cell": cell,
                         "confidence": response.bin.confidence,
                         "warning": next(
                             w for w in response.warnings if w.startswith(BIN_FIT_SUSPECT)
@@ -96,6 +103,7 @@ class GraspService:
                 extra={
                     "interface": interface,
                     "request_id": request_id,
+                    "cell": cell,
                     "outcome": kind,
                     "error": str(error),
                     "ms": round(seconds * 1000, 1),
@@ -110,7 +118,7 @@ class GraspService:
         if self.settings.warmup:
             request = load_request(sample_scene_dir(), DetectOptions(), "warm-up")
             start = time.perf_counter()
-            response = self.detector.detect(request)
+            response = self.detector.detect(request, None)
             best = response.grasps[0] if response.grasps else None
             log.info(
                 "warm-up on the bundled sample scene",

@@ -41,7 +41,7 @@ class _Servicer(graspd_pb2_grpc.GraspdServicer):
         self, message: graspd_pb2.DetectRequest, context: grpc.ServicerContext, interface: str
     ) -> DetectResponse:
         started = time.perf_counter()
-        request_id = message.request_id
+        request_id, cell = message.request_id, message.cell
         try:
             if not self.service.ready.is_set():
                 raise BusyError("the server is starting or stopping; retry shortly")
@@ -53,13 +53,13 @@ class _Servicer(graspd_pb2_grpc.GraspdServicer):
             except futures.TimeoutError:
                 raise DeadlineExceededError("the request's deadline passed") from None
         except GraspdError as exc:
-            self.service.record(interface, request_id, started, error=exc)
+            self.service.record(interface, request_id, started, error=exc, cell=cell)
             raise
         except Exception as exc:
             log.exception("internal error", extra={"request_id": request_id})
-            self.service.record(interface, request_id, started)
+            self.service.record(interface, request_id, started, cell=cell)
             raise GraspdError("internal error (logged by the server)") from exc
-        self.service.record(interface, request_id, started, response=response)
+        self.service.record(interface, request_id, started, response=response, cell=cell)
         return response
 
     def Detect(self, request, context):  # noqa: N802 (the proto's method name)

@@ -47,8 +47,9 @@ async def read_request(request: Request, limit: int) -> DetectRequest:
 
 
 async def read_multipart(request: Request, limit: int) -> DetectRequest:
-    """A multipart upload: part `scene` (scene.json), optional `options` and `request_id`, and
-    one file part per image named as scene.json names it."""
+    """A multipart upload: part `scene` (scene.json; may be left out when `cell` is given),
+    optional `options`, `request_id` and `cell`, and one file part per image named as
+    scene.json (or the cell's profile) names it."""
     try:
         form = await request.form(max_files=64, max_fields=64, max_part_size=limit)
     except GraspdError:
@@ -67,10 +68,13 @@ async def read_multipart(request: Request, limit: int) -> DetectRequest:
     scene_raw = parts.pop("scene", None)
     if scene_raw is None and "scene" in fields:
         scene_raw = fields.pop("scene").encode()
-    if scene_raw is None:
-        raise RequestError("multipart body: no part named 'scene' (the scene.json file)")
+    cell = fields.pop("cell", "")
+    if scene_raw is None and not cell:
+        raise RequestError(
+            "multipart body: no part named 'scene' (the scene.json file) and no 'cell'"
+        )
     try:
-        scene = json.loads(scene_raw)
+        scene = None if scene_raw is None else json.loads(scene_raw)
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise SceneError(f"part 'scene' (scene.json): not valid JSON ({exc})") from exc
     options_raw = fields.pop("options", None)
@@ -83,7 +87,11 @@ async def read_multipart(request: Request, limit: int) -> DetectRequest:
             else DetectOptions.model_validate_json(options_raw)
         )
         return DetectRequest(
-            request_id=fields.pop("request_id", ""), scene=scene, images=parts, options=options
+            request_id=fields.pop("request_id", ""),
+            scene=scene,
+            images=parts,
+            options=options,
+            cell=cell,
         )
     except ValidationError as exc:
         raise RequestError(f"multipart body: {describe_validation_error(exc)}") from exc

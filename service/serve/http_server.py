@@ -1,6 +1,6 @@
 """The HTTP interface (FastAPI): POST /v1/detect (JSON with base64 images, or a multipart
-upload of scene.json and its image files), GET /v1/models, and the open /healthz, /readyz and
-/metrics. Routes only translate: the GraspService does the work.
+upload of scene.json and its image files), GET /v1/models and /v1/cells, and the open /healthz,
+/readyz and /metrics. Routes only translate: the GraspService does the work.
 
 Every error answers `{"error": {"kind", "message"}}` with its kind's HTTP status
 (service.core.errors.ErrorKind); a client's mistake is never a 500.
@@ -17,7 +17,7 @@ from fastapi import APIRouter, Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse, Response
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from service.api.headers import API_KEY_HEADER
@@ -39,6 +39,7 @@ from service.core.errors import (
 )
 from service.core.scene import SceneSpec
 from service.grasping.model_card import ModelCard
+from service.serve.cells import CellEntry
 from service.serve.grasp_service import GraspService
 from service.serve.http_requests import read_request, timeout_s
 
@@ -54,6 +55,13 @@ class Models(BaseModel):
 
     scorers: dict[str, ScorerInfo]
     cards: dict[str, ModelCard]
+
+
+class Cells(BaseModel):
+    """The cell profiles loaded from the server's --cells folder."""
+
+    folder: str = Field(description="the --cells folder; empty when none was given")
+    cells: list[CellEntry]
 
 
 def error_response(kind: ErrorKind, message: str) -> JSONResponse:
@@ -102,11 +110,15 @@ DETECT_BODY = {
         "multipart/form-data": {
             "schema": {
                 "type": "object",
-                "required": ["scene"],
                 "properties": {
-                    "scene": {"type": "string", "format": "binary"},
+                    "scene": {
+                        "type": "string",
+                        "format": "binary",
+                        "description": "scene.json; may be left out when a cell is named",
+                    },
                     "options": {"type": "string", "description": "DetectOptions as JSON"},
                     "request_id": {"type": "string"},
+                    "cell": {"type": "string", "description": "a cell of GET /v1/cells"},
                 },
                 "additionalProperties": {
                     "type": "string",
@@ -159,6 +171,13 @@ async def models(service: Service) -> Models:
     return Models(scorers=detector.scorers(), cards={e: m.card for e, m in detector.models.items()})
 
 
+@detection.get("/v1/cells", response_model=Cells)
+async def cells(service: Service) -> Cells:
+    """The cell profiles this server serves (--cells), read again when their files change; a
+    file that is invalid says why, and its last valid version (if any) is still served."""
+    return Cells(folder=str(service.cells.folder or ""), cells=service.cells.entries())
+
+
 @detection.post(
     "/v1/detect",
     response_model=DetectResponse,
@@ -169,16 +188,18 @@ async def detect(request: Request, service: Service) -> Response:
     """Ranked grasps for one scene.
 
     JSON: a DetectRequest (scene.json as `scene`, images base64 by file name). Multipart:
-    a part `scene` (scene.json), optional parts `options` (DetectOptions as JSON) and
-    `request_id`, and one file part per image, named as scene.json names it. Header
+    a part `scene` (scene.json), optional parts `options` (DetectOptions as JSON),
+    `request_id` and `cell`, and one file part per image, named as scene.json names it. A
+    request naming its `cell` may leave the scene out and send only the images its profile
+    names. Header
     X-Timeout-Ms: how long the caller waits (capped by the server's timeout)."""
     started = time.perf_counter()
-    request_id = ""
+    request_id = cell = ""
     try:
         if not service.ready.is_set():
             raise BusyError("the server is starting or stopping; retry shortly")
         detect_request = await read_request(request, service.settings.max_request_bytes)
-        request_id = detect_request.request_id
+        request_id, cell = detect_request.request_id, detect_request.cell
         deadline = service.deadline(timeout_s(request))
         future = service.submit(detect_request, deadline)
         try:
@@ -188,13 +209,13 @@ async def detect(request: Request, service: Service) -> Response:
         except TimeoutError:
             raise DeadlineExceededError("the request's deadline passed") from None
     except GraspdError as exc:
-        service.record("http", request_id, started, error=exc)
+        service.record("http", request_id, started, error=exc, cell=cell)
         raise
     except Exception:
         log.exception("internal error", extra={"request_id": request_id})
-        service.record("http", request_id, started)
+        service.record("http", request_id, started, cell=cell)
         return error_response(ErrorKind.INTERNAL, "internal error (logged by the server)")
-    service.record("http", request_id, started, response=response)
+    service.record("http", request_id, started, response=response, cell=cell)
     return Response(response.model_dump_json(exclude_none=True), media_type="application/json")
 
 

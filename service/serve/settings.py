@@ -21,6 +21,11 @@ class ServerSettings(BaseSettings):
     http_port: int = Field(8080, ge=0, le=65535, description="HTTP port (0: any free port)")
     grpc_port: int = Field(50051, ge=0, le=65535, description="gRPC port (0: any free port)")
     models: Path = Field(Path("models"), description="folder of ONNX models and their cards")
+    cells: Path | None = Field(
+        None,
+        description="folder of cell profiles (NAME.json, made by `graspd cell init`), reloaded "
+        "without a restart; requests name theirs in `cell`",
+    )
     suction_scorer: ScorerPolicy = Field(
         "auto", description="auto (the network when its card is there), model, or baseline"
     )

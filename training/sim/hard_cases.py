@@ -1,6 +1,7 @@
 """The hard cases of real cells as named, seeded sets of rendered scenes: clipped depth, dark
 walls, rims out of view, heaps, tapered totes filling the view, other sizes, trays, flat
-surfaces, two bins. The localization benchmark and the tests draw their scenes from here.
+surfaces, two bins, a divided bin given as a mesh. The localization benchmark and the tests
+draw their scenes from here.
 """
 
 from __future__ import annotations
@@ -91,12 +92,26 @@ def _tray(rng: np.random.Generator) -> dict:
         wall_m=float(rng.uniform(0.003, 0.008)),
         floor_m=0.004,
     )
-    return {"geometry": geometry, "num_objects": 6, "setup": SceneSetup(distance_m=(0.7, 1.1))}
+    return {
+        "geometry": geometry,
+        "num_objects": 6,
+        "setup": SceneSetup(distance_m=(0.7, 1.1), tray=True),
+    }
 
 
 def _surface(rng: np.random.Generator) -> dict:
     geometry = BinGeometry(length_m=0.5, width_m=0.4, height_m=0.2)
     return {"geometry": geometry, "num_objects": 8, "setup": SceneSetup(surface=True)}
+
+
+def _compartments(rng: np.random.Generator) -> dict:
+    """A bin with a divider wall, which a cell describes by a mesh of its inner surfaces
+    (`render.inner_surface_mesh`): no box model fits it."""
+    geometry = BinGeometry(
+        divider=(float(rng.uniform(-0.15, 0.15)), float(rng.uniform(0.08, 0.2))),
+        taper_m=float(rng.choice([0.0, 0.02])),
+    )
+    return {"geometry": geometry, "num_objects": 6}
 
 
 def _two_bins(rng: np.random.Generator) -> dict:
@@ -117,6 +132,7 @@ CONDITIONS: dict[str, _Recipe] = {
     "shallow tray": _tray,
     "flat surface": _surface,
     "two bins side by side": _two_bins,
+    "compartments, the bin given as a mesh": _compartments,
 }
 """Each condition and how to draw a scene of it (the scene says its container kind)."""
 

@@ -37,6 +37,44 @@ class BinGeometry:
     dark: float = 0.0
     """How dark the plastic is, 0..1: readings on surfaces not facing the camera are lost
     with this probability (see `Mesh.dark`)."""
+    divider: tuple[float, float] | None = None
+    """A divider wall across the bin (compartments): its x in the bin frame and its height;
+    `wall_m` thick."""
+
+
+def inner_surface_mesh(geometry: BinGeometry) -> o3d.geometry.TriangleMesh:
+    """The bin's inner surfaces (floor, inner wall faces, a divider's faces and top) in the bin
+    frame, each facing into the container, as a cell profile's mesh describes it (the inner
+    faces of a solid bin's CAD model); tapered walls lean as rendered."""
+    L, W, H, t = geometry.length_m, geometry.width_m, geometry.height_m, geometry.wall_m
+    f = geometry.taper_m
+    top = [(-L / 2, -W / 2, H), (L / 2, -W / 2, H), (L / 2, W / 2, H), (-L / 2, W / 2, H)]
+    bottom = [(x - np.sign(x) * f, y - np.sign(y) * f, 0.0) for x, y, _ in top]
+    faces = [(bottom, (0, 0, 1))] + [
+        ([bottom[i], bottom[(i + 1) % 4], top[(i + 1) % 4], top[i]], (0, 0, 0)) for i in range(4)
+    ]
+    if geometry.divider is not None:
+        x, h = geometry.divider
+        a, b = x - t / 2, x + t / 2
+        y0, y1 = -W / 2 + f, W / 2 - f
+        faces += [
+            ([(a, y0, 0), (a, y1, 0), (a, y1, h), (a, y0, h)], (-1, 0, 0)),
+            ([(b, y0, 0), (b, y1, 0), (b, y1, h), (b, y0, h)], (1, 0, 0)),
+            ([(a, y0, h), (b, y0, h), (b, y1, h), (a, y1, h)], (0, 0, 1)),
+        ]
+    vertices, triangles = [], []
+    for quad, facing in faces:
+        q = np.array(quad, float)
+        normal = np.cross(q[1] - q[0], q[2] - q[0])
+        toward = -q.mean(axis=0) * (1, 1, 0) if not any(facing) else np.array(facing, float)
+        if normal @ toward < 0:
+            q = q[::-1]
+        k = len(vertices)
+        vertices += list(q)
+        triangles += [[k, k + 1, k + 2], [k, k + 2, k + 3]]
+    return o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(np.array(vertices)), o3d.utility.Vector3iVector(triangles)
+    )
 
 
 @dataclass(frozen=True)
@@ -174,6 +212,10 @@ def bin_meshes(geometry: BinGeometry, T_world_bin: np.ndarray) -> list[Mesh]:
         meshes = [
             box_mesh(size, _shifted(T_world_bin, centre), geometry.color) for size, centre in parts
         ]
+    if geometry.divider is not None:
+        x, h = geometry.divider
+        divider = ((t, W - 2 * geometry.taper_m, h), (x, 0.0, h / 2))
+        meshes.append(box_mesh(divider[0], _shifted(T_world_bin, divider[1]), geometry.color))
     return [replace(m, dark=geometry.dark) for m in meshes]
 
 
@@ -495,6 +537,9 @@ class SceneSetup:
     """A second, identical bin this far beside the first (along its width)."""
     surface: bool = False
     """No bin: parts on a flat surface; the 'bin' frame is the workspace on it."""
+    tray: bool = False
+    """The bin is a tray: the scene declares its container a tray (its geometry says how
+    shallow)."""
 
 
 @dataclass
@@ -556,7 +601,7 @@ def render_bin_scene(
     scene = Scene(
         views=views,
         bin_size_m=(geometry.length_m, geometry.width_m, geometry.height_m),
-        container="surface" if setup.surface else "bin",
+        container="surface" if setup.surface else "tray" if setup.tray else "bin",
     )
     return RenderedScene(
         scene=scene,

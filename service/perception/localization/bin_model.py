@@ -4,6 +4,7 @@ the bin frame (origin at the centre of the inner floor, x along the length, z up
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -25,17 +26,22 @@ class BinModel:
     """(M,) RIM, WALL or FLOOR."""
     station: np.ndarray
     """(M,) int: rim points at the same place along the opening's edge share a station
-    (-1 off the rim)."""
+    (-1 off the rim); a station's first point is on the innermost ring."""
 
 
+@lru_cache(maxsize=64)
 def bin_model(
     size: tuple[float, float, float],
     rim_width_m: float,
     config: BinModelConfig,
     with_floor: bool = False,
+    wall_slope: float = 0.0,
 ) -> BinModel:
     """The band of `rim_width_m` just outside the opening at the rim's height, the top
-    `config.wall_band_m` of the inner walls and, `with_floor`, the inner floor."""
+    `config.wall_band_m` of the inner walls and, `with_floor`, the inner floor. The walls lean
+    out by `wall_slope` metres per metre of height (a tapered tote: the opening of size L x W
+    at the rim, the floor smaller). Cached: a fit builds the same model several times (its
+    arrays are shared, not to be written)."""
     L, W, H = size
     spacing_m = config.spacing_m
     points, normals, parts, stations = [], [], [], []
@@ -61,14 +67,14 @@ def bin_model(
         ga, gz = np.meshgrid(np.arange(-other, other + 1e-9, spacing_m), zs, indexing="ij")
         for sign in (-1.0, 1.0):
             wall = np.zeros((ga.size, 3))
-            wall[:, axis] = sign * half
+            wall[:, axis] = sign * (half - wall_slope * (H - gz.ravel()))
             wall[:, 1 - axis] = ga.ravel()
             wall[:, 2] = gz.ravel()
-            normal = [0.0, 0.0, 0.0]
-            normal[axis] = -sign
-            add(wall, tuple(normal), WALL)
+            normal = np.zeros(3)
+            normal[axis], normal[2] = -sign, wall_slope
+            add(wall, tuple(normal / np.linalg.norm(normal)), WALL)
     if with_floor:
-        inset = config.floor_inset_m
+        inset = config.floor_inset_m + wall_slope * H
         gx, gy = np.meshgrid(
             np.arange(-L / 2 + inset, L / 2 - inset, spacing_m),
             np.arange(-W / 2 + inset, W / 2 - inset, spacing_m),

@@ -22,12 +22,21 @@ from typing import NamedTuple
 
 import numpy as np
 
-from service.core.config import LocalizationConfig, RimSearchConfig
+from service.core.config import SQUARE_BIN_M, LocalizationConfig, RimSearchConfig
 from service.core.errors import BIN_FIT_SUSPECT, BinNotFoundError
 from service.core.geometry import along, make_transform
-from service.core.scene import View
+from service.core.scene import PosePrior, View
 from service.perception.localization.quality import FitCheck, disagreeing_views, fit_quality
-from service.perception.localization.refine import icp, icp_target, measure_walls, near_model
+from service.perception.localization.refine import (
+    held_axes,
+    hold,
+    icp,
+    icp_target,
+    level_on_floor,
+    measure_walls,
+    near_model,
+    wall_slope,
+)
 from service.perception.localization.search import (
     Opening,
     OpeningMismatchError,
@@ -53,6 +62,8 @@ class BinFit:
     """Inner (length, width, height) used for the fit."""
     measured: tuple[bool, bool, bool]
     """Which parts of `size_m` were measured rather than given."""
+    wall_slope: float
+    """How far the inner walls lean out per metre of height, as measured (0: vertical)."""
     fit_quality: float
     """The worst of `part_quality`: every part of the bin the cameras see must fit."""
     part_quality: dict[str, float]
@@ -69,17 +80,19 @@ class BinFit:
     warnings: list[str] = field(default_factory=list)
 
 
-class _Hypothesis(NamedTuple):
-    """One refined guess at the bin, how well it fits and how sure it is."""
+class Hypothesis(NamedTuple):
+    """One refined guess at the bin (or at a mesh container), how well it fits and how sure it
+    is."""
 
     T_world_bin: np.ndarray
     size: Size
+    wall_slope: float
     measured: tuple[bool, bool, bool]
     check: FitCheck
     warnings: list[str]
     confidence: float
     doubts: list[str]
-    """Why the confidence is below the fit quality."""
+    """Why the fit may be wrong (see `judge`)."""
 
     @property
     def quality(self) -> float:
@@ -92,15 +105,23 @@ def localize_bin(
     views: list[View],
     size_hint: SizeHint,
     config: LocalizationConfig | None = None,
+    prior: PosePrior | None = None,
 ) -> BinFit:
     """Find `T_world_bin` in a fused cloud; parts of `size_hint` left None are measured.
 
     points_world: (N, 3) metres; view_ids: (N,) index into `views` of the view each point
     came from. Raises BinNotFoundError when no bin fits well enough; a fit that may be wrong
-    comes back `suspect`, with the reason in its warnings.
+    comes back `suspect`, with the reason in its warnings. With a cell's `prior` (and the
+    whole size known), the fit starts from the commissioned pose and the full search runs only
+    when that fit is unsure; either way only a placement within the prior's window is an
+    answer.
     """
     config = config or LocalizationConfig()
     search = config.search
+    if prior is not None and all(s is not None for s in size_hint):
+        fit = _near_prior(points_world, view_ids, views, size_hint, prior, config)
+        if fit is not None:
+            return fit
     centres = np.array([v.T_world_camera[:3, 3] for v in views])
     stride = search.coarse_stride
     coarse = voxel_downsample(
@@ -136,6 +157,15 @@ def localize_bin(
         for swap in _orientations(opening, size_hint, search)
         for shift in _shifts(opening, up, size_hint, swap, search)
     ]
+    if prior is not None:
+        fits = [f for f in fits if within_window(f.T_world_bin, prior, f.size)]
+        if not fits:
+            raise BinNotFoundError(
+                "bin not found within the cell profile's window (the bin moved more than "
+                f"{prior.window_m * 100:g} cm or {np.degrees(prior.window_rad):g} degrees from "
+                "where it was commissioned, or is out of view): check the cell with "
+                "`graspd cell check`"
+            )
     best, rival = _choose(fits, views[0], config)
     doubts = list(best.doubts)
     if larger is not None:
@@ -151,9 +181,64 @@ def localize_bin(
             "the one nearest the first camera's optical axis is taken): give the cell a pose "
             "prior"
         )
+    return answer(best, doubts, views, config)
+
+
+def tray_config(config: LocalizationConfig) -> LocalizationConfig:
+    """A tray's localization: a bin's, always levelled on its floor whatever its height (a
+    tray's floor is the support the parts lie on, and its walls are short)."""
+    refine = config.refine.model_copy(update={"level_below_height_m": float("inf")})
+    return config.model_copy(update={"refine": refine})
+
+
+def _near_prior(
+    points_world: np.ndarray,
+    view_ids: np.ndarray,
+    views: list[View],
+    size: Size,
+    prior: PosePrior,
+    config: LocalizationConfig,
+) -> BinFit | None:
+    """The fit refined from a cell profile's pose, when it is sure and within the window;
+    None sends the caller to the full search (the bin moved too far for ICP to follow, or
+    something covers it)."""
+    fit = _refine_at(
+        points_world,
+        view_ids,
+        views,
+        prior.T_world_bin,
+        size,
+        (False, False, False),
+        config,
+        config.prior_passes,
+    )
+    if fit.confidence < config.suspect_confidence or fit.doubts:
+        return None
+    if not within_window(fit.T_world_bin, prior, size):
+        return None
+    return answer(fit, [], views, config)
+
+
+def within_window(T_world_bin: np.ndarray, prior: PosePrior, size: Size) -> bool:
+    """Whether a fitted pose lies within the prior's window (yaw modulo the bin's half turn,
+    or its quarter turn when it is square)."""
+    moved = float(np.linalg.norm(T_world_bin[:3, 3] - prior.T_world_bin[:3, 3]))
+    x, x_prior = T_world_bin[:3, 0], prior.T_world_bin[:3, 0]
+    cos = abs(float(x @ x_prior))
+    if abs(size[0] - size[1]) < SQUARE_BIN_M:
+        cos = max(cos, abs(float(x @ prior.T_world_bin[:3, 1])))
+    return moved <= prior.window_m and cos >= np.cos(prior.window_rad)
+
+
+def answer(
+    best: Hypothesis, doubts: list[str], views: list[View], config: LocalizationConfig
+) -> BinFit:
+    """The chosen hypothesis as an answer: refused when not sure enough, suspect (with the
+    reasons first among the warnings) when not quite sure or when `doubts` go beyond its
+    own."""
     warnings = list(best.warnings)
     if len(views) > 1:
-        warnings += disagreeing_views(best.T_world_bin, best.size, views, config)
+        warnings += disagreeing_views(best.T_world_bin, best.size, views, config, best.wall_slope)
     check, size = best.check, best.size
     if check.visible < config.quality.min_visible_model_points:
         raise BinNotFoundError(
@@ -172,7 +257,7 @@ def localize_bin(
             + f"); check the bin {'height' if worst == 'floor' else 'size'} and that the rim "
             "is in view"
         )
-    suspect = best.confidence < config.suspect_confidence or len(doubts) > len(best.doubts)
+    suspect = best.confidence < config.suspect_confidence or bool(doubts)
     if suspect:
         warnings.insert(
             0,
@@ -185,6 +270,7 @@ def localize_bin(
         T_world_bin=best.T_world_bin,
         size_m=size,
         measured=best.measured,
+        wall_slope=best.wall_slope,
         fit_quality=best.quality,
         part_quality=check.parts,
         confidence=best.confidence,
@@ -196,8 +282,8 @@ def localize_bin(
 
 
 def _choose(
-    fits: list[_Hypothesis], view: View, config: LocalizationConfig
-) -> tuple[_Hypothesis, _Hypothesis | None]:
+    fits: list[Hypothesis], view: View, config: LocalizationConfig
+) -> tuple[Hypothesis, Hypothesis | None]:
     """The answer and, if another placement fits about as well, that rival. Among near-equal
     fits of different placements (several bins in view), the one whose centre lies nearest
     the first camera's optical axis."""
@@ -205,7 +291,7 @@ def _choose(
     close = [f for f in fits if f.confidence >= top - config.rival_margin]
     axis, origin = view.T_world_camera[:3, 2], view.T_world_camera[:3, 3]
 
-    def off_axis(f: _Hypothesis) -> float:
+    def off_axis(f: Hypothesis) -> float:
         d = f.T_world_bin[:3, 3] - origin
         return float(np.linalg.norm(d - (d @ axis) * axis))
 
@@ -223,14 +309,31 @@ def _same_placement(T_a: np.ndarray, T_b: np.ndarray, config: LocalizationConfig
     return min(cos, tilt) > np.cos(config.rival_angle_rad)
 
 
-def _judge(check: FitCheck, config: LocalizationConfig) -> tuple[float, list[str]]:
-    """The confidence of a fit and the doubts that lowered it below its worst part's score."""
+def judge(
+    check: FitCheck, config: LocalizationConfig, size_given: bool = True
+) -> tuple[float, list[str]]:
+    """The confidence of a fit, and its doubts: why it may be wrong (each makes an answer
+    suspect; missing cues, and a rim seen past when the size was given, also lower the
+    confidence below its worst part's score)."""
     confidence = min(check.parts.values()) if check.parts else 0.0
     doubts = []
     if len(check.parts) < 2:
         confidence *= config.missing_cue_factor
         seen = next(iter(check.parts), "nothing")
         doubts.append(f"only its {seen} was seen to judge it")
+    if check.worst_side is not None and check.worst_side[1] < config.quality.min_side_share:
+        side, share = check.worst_side
+        doubts.append(
+            f"the cameras see past its rim on the {side} side ({share:.0%} of that side on "
+            "the data): the bin may reach farther that way, or stand elsewhere"
+        )
+        if size_given:
+            confidence *= config.missing_cue_factor
+    for axis in check.unheld:
+        doubts.append(
+            f"nothing confirms its position along its {axis}: neither end's rim nor a wall "
+            "across it is seen"
+        )
     if check.floor_seen < config.min_floor_seen:
         confidence *= config.missing_cue_factor
         doubts.append(
@@ -310,11 +413,9 @@ def _fit_hypothesis(
     swap: bool,
     shift: np.ndarray,
     config: LocalizationConfig,
-) -> _Hypothesis:
+) -> Hypothesis:
     """Refine one hypothesis of the bin on the opening (its orientation, a shift of its
-    centre): ICP, measured sides, quality."""
-    refine = config.refine
-    centres = np.array([v.T_world_camera[:3, 3] for v in views])
+    centre)."""
     a = opening.a
     x_axis, y_axis, size, measured = _bin_axes(
         opening, up, size_hint, coarse_points, swap, config.search
@@ -322,25 +423,60 @@ def _fit_hypothesis(
     centre = opening.centre_ab[0] * a + opening.centre_ab[1] * np.cross(up, a) + shift
     origin = centre + (opening.rim_height - size[2]) * up
     T_world_bin = make_transform(np.stack([x_axis, y_axis, up], axis=1), origin)
+    return _refine_at(points_world, view_ids, views, T_world_bin, size, measured, config)
 
+
+def _refine_at(
+    points_world: np.ndarray,
+    view_ids: np.ndarray,
+    views: list[View],
+    T_world_bin: np.ndarray,
+    size: Size,
+    measured: tuple[bool, bool, bool],
+    config: LocalizationConfig,
+    passes: int = 1,
+) -> Hypothesis:
+    """A first pose refined: the walls' lean measured and ICP on the data near the model (`passes`
+    times, each from the last fit and without its coarsest step), a shallow bin levelled on
+    its floor (its short walls hold the tilt loosely), the sides left unknown measured, the fit
+    judged. For a known size, along an axis no fitted data faces, the fit with the first pose's
+    position there is judged too (ICP's move along it is a guess: the rim's flat top lets it
+    slide, or its edges pull it right), and the better kept."""
+    refine = config.refine
+    centres = np.array([v.T_world_camera[:3, 3] for v in views])
     margin = refine.near_margin_measured_m if any(measured) else refine.near_margin_m
     near = near_model(points_world, T_world_bin, size, margin, config.model.wall_band_m)
     fine = voxel_downsample(points_world[near], config.fine_voxel_m, view_ids=view_ids[near])
     fine_normals = nearby_normals(
         fine.points, refine.normal_radius_m, refine.normal_neighbors, centres[fine.view_ids]
     )
-    target = icp_target(fine.points, fine_normals, T_world_bin, size, config)
-    T_world_bin = icp(T_world_bin, size, target, config)
+    T_first = T_world_bin
+    for k in range(passes):
+        slope = wall_slope(fine.points, fine_normals, T_world_bin, size, config)
+        target = icp_target(fine.points, fine_normals, T_world_bin, size, config, slope)
+        if k == 0:
+            held = held_axes(fine_normals[target], T_world_bin, config)
+        distances = refine.icp_distances_m[1 if k else 0 :]
+        T_world_bin = icp(T_world_bin, size, fine.points[target], config, slope, distances)
+    if size[2] <= refine.level_below_height_m:
+        floor_data = points_world[:: refine.level_stride]
+        T_world_bin = level_on_floor(T_world_bin, size, floor_data, config)
     warnings: list[str] = []
     if any(measured[:2]):
         T_world_bin, size, warnings = measure_walls(
             T_world_bin, size, measured, fine.points, fine_normals, config
         )
-        target = icp_target(fine.points, fine_normals, T_world_bin, size, config)
-        T_world_bin = icp(T_world_bin, size, target, config)
-    check = fit_quality(T_world_bin, size, views, config)
-    confidence, doubts = _judge(check, config)
-    return _Hypothesis(T_world_bin, size, measured, check, warnings, confidence, doubts)
+        target = icp_target(fine.points, fine_normals, T_world_bin, size, config, slope)
+        T_world_bin = icp(T_world_bin, size, fine.points[target], config, slope)
+    poses = [T_world_bin]
+    if held.any() and not any(measured[:2]):
+        poses.append(hold(T_world_bin, T_first, held))
+    judged = []
+    for T in poses:
+        check = fit_quality(T, size, views, config, slope)
+        judged.append((T, check, *judge(check, config, not any(measured[:2]))))
+    T_world_bin, check, confidence, doubts = max(judged, key=lambda j: j[2])
+    return Hypothesis(T_world_bin, size, slope, measured, check, warnings, confidence, doubts)
 
 
 def bin_size_in_frame(

@@ -96,6 +96,7 @@ def localize_surface(
         T_world_bin=T_world_surface,
         size_m=size,
         measured=measured,
+        wall_slope=0.0,
         fit_quality=confidence,
         part_quality={"surface": float(support.sum() / count)},
         confidence=confidence,

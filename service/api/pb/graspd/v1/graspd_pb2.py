@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from google.protobuf import struct_pb2 as google_dot_protobuf_dot_struct__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n%service/api/pb/graspd/v1/graspd.proto\x12\tgraspd.v1\x1a\x1cgoogle/protobuf/struct.proto\"\xdb\x01\n\rDetectRequest\x12\x12\n\nrequest_id\x18\x01 \x01(\t\x12&\n\x05scene\x18\x02 \x01(\x0b\x32\x17.google.protobuf.Struct\x12\x34\n\x06images\x18\x03 \x03(\x0b\x32$.graspd.v1.DetectRequest.ImagesEntry\x12)\n\x07options\x18\x04 \x01(\x0b\x32\x18.graspd.v1.DetectOptions\x1a-\n\x0bImagesEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x0c:\x02\x38\x01\"\xbd\x02\n\rDetectOptions\x12\x15\n\rend_effectors\x18\x01 \x03(\t\x12\x12\n\x05top_k\x18\x02 \x01(\x05H\x00\x88\x01\x01\x12\x1b\n\x0emin_distance_m\x18\x03 \x01(\x01H\x01\x88\x01\x01\x12\x0e\n\x06\x66rames\x18\x04 \x03(\t\x12)\n\x08\x62in_size\x18\x05 \x01(\x0b\x32\x12.graspd.v1.BinSizeH\x02\x88\x01\x01\x12&\n\x08\x62in_pose\x18\x06 \x01(\x0b\x32\x0f.graspd.v1.PoseH\x03\x88\x01\x01\x12\x14\n\x07picture\x18\x07 \x01(\x08H\x04\x88\x01\x01\x12\x18\n\x0b\x63\x61mera_view\x18\x08 \x01(\x05H\x05\x88\x01\x01\x42\x08\n\x06_top_kB\x11\n\x0f_min_distance_mB\x0b\n\t_bin_sizeB\x0b\n\t_bin_poseB\n\n\x08_pictureB\x0e\n\x0c_camera_view\"s\n\x07\x42inSize\x12\x15\n\x08length_m\x18\x01 \x01(\x01H\x00\x88\x01\x01\x12\x14\n\x07width_m\x18\x02 \x01(\x01H\x01\x88\x01\x01\x12\x15\n\x08height_m\x18\x03 \x01(\x01H\x02\x88\x01\x01\x42\x0b\n\t_length_mB\n\n\x08_width_mB\x0b\n\t_height_m\"*\n\x07Vector3\x12\t\n\x01x\x18\x01 \x01(\x01\x12\t\n\x01y\x18\x02 \x01(\x01\x12\t\n\x01z\x18\x03 \x01(\x01\"8\n\nQuaternion\x12\t\n\x01x\x18\x01 \x01(\x01\x12\t\n\x01y\x18\x02 \x01(\x01\x12\t\n\x01z\x18\x03 \x01(\x01\x12\t\n\x01w\x18\x04 \x01(\x01\"X\n\x04Pose\x12$\n\x08position\x18\x01 \x01(\x0b\x32\x12.graspd.v1.Vector3\x12*\n\x0borientation\x18\x02 \x01(\x0b\x32\x15.graspd.v1.Quaternion\"\x92\x01\n\x05Poses\x12!\n\x03\x62in\x18\x01 \x01(\x0b\x32\x0f.graspd.v1.PoseH\x00\x88\x01\x01\x12$\n\x06\x63\x61mera\x18\x02 \x01(\x0b\x32\x0f.graspd.v1.PoseH\x01\x88\x01\x01\x12#\n\x05world\x18\x03 \x01(\x0b\x32\x0f.graspd.v1.PoseH\x02\x88\x01\x01\x42\x06\n\x04_binB\t\n\x07_cameraB\x08\n\x06_world\"\xf6\x01\n\x05Grasp\x12\x0c\n\x04rank\x18\x01 \x01(\x05\x12\r\n\x05score\x18\x02 \x01(\x01\x12\x14\n\x0c\x65nd_effector\x18\x03 \x01(\t\x12\x1f\n\x05poses\x18\x04 \x01(\x0b\x32\x10.graspd.v1.Poses\x12\x18\n\x0b\x61ngle_index\x18\x05 \x01(\x05H\x00\x88\x01\x01\x12\x16\n\tangle_rad\x18\x06 \x01(\x01H\x01\x88\x01\x01\x12\x14\n\x07width_m\x18\x07 \x01(\x01H\x02\x88\x01\x01\x12\'\n\x0b\x63ontact_bin\x18\x08 \x01(\x0b\x32\x12.graspd.v1.Vector3B\x0e\n\x0c_angle_indexB\x0c\n\n_angle_radB\n\n\x08_width_m\"\xa3\x02\n\x07\x42inInfo\x12#\n\npose_world\x18\x01 \x01(\x0b\x32\x0f.graspd.v1.Pose\x12\x0e\n\x06size_m\x18\x02 \x03(\x01\x12\x11\n\tlocalized\x18\x03 \x01(\x08\x12\x18\n\x0b\x66it_quality\x18\x04 \x01(\x01H\x00\x88\x01\x01\x12\x39\n\x0cpart_quality\x18\x05 \x03(\x0b\x32#.graspd.v1.BinInfo.PartQualityEntry\x12\x17\n\nconfidence\x18\x06 \x01(\x01H\x01\x88\x01\x01\x12\x0f\n\x07suspect\x18\x07 \x01(\x08\x1a\x32\n\x10PartQualityEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\x42\x0e\n\x0c_fit_qualityB\r\n\x0b_confidence\"<\n\nScorerInfo\x12\x0e\n\x06scorer\x18\x01 \x01(\t\x12\r\n\x05model\x18\x02 \x01(\t\x12\x0f\n\x07version\x18\x03 \x01(\t\"\x93\x03\n\x0e\x44\x65tectResponse\x12\x12\n\nrequest_id\x18\x01 \x01(\t\x12 \n\x06grasps\x18\x02 \x03(\x0b\x32\x10.graspd.v1.Grasp\x12\x1f\n\x03\x62in\x18\x03 \x01(\x0b\x32\x12.graspd.v1.BinInfo\x12<\n\ntimings_ms\x18\x04 \x03(\x0b\x32(.graspd.v1.DetectResponse.TimingsMsEntry\x12\x37\n\x07scorers\x18\x05 \x03(\x0b\x32&.graspd.v1.DetectResponse.ScorersEntry\x12\x10\n\x08warnings\x18\x06 \x03(\t\x12\x18\n\x0bpicture_png\x18\x07 \x01(\x0cH\x00\x88\x01\x01\x1a\x30\n\x0eTimingsMsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\x1a\x45\n\x0cScorersEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12$\n\x05value\x18\x02 \x01(\x0b\x32\x15.graspd.v1.ScorerInfo:\x02\x38\x01\x42\x0e\n\x0c_picture_png\"&\n\x05\x45rror\x12\x0c\n\x04kind\x18\x01 \x01(\t\x12\x0f\n\x07message\x18\x02 \x01(\t\"}\n\x0cStreamResult\x12\x12\n\nrequest_id\x18\x01 \x01(\t\x12+\n\x06result\x18\x02 \x01(\x0b\x32\x19.graspd.v1.DetectResponseH\x00\x12!\n\x05\x65rror\x18\x03 \x01(\x0b\x32\x10.graspd.v1.ErrorH\x00\x42\t\n\x07outcome2\x8e\x01\n\x06Graspd\x12=\n\x06\x44\x65tect\x12\x18.graspd.v1.DetectRequest\x1a\x19.graspd.v1.DetectResponse\x12\x45\n\x0c\x44\x65tectStream\x12\x18.graspd.v1.DetectRequest\x1a\x17.graspd.v1.StreamResult(\x01\x30\x01\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n%service/api/pb/graspd/v1/graspd.proto\x12\tgraspd.v1\x1a\x1cgoogle/protobuf/struct.proto\"\xe9\x01\n\rDetectRequest\x12\x12\n\nrequest_id\x18\x01 \x01(\t\x12&\n\x05scene\x18\x02 \x01(\x0b\x32\x17.google.protobuf.Struct\x12\x34\n\x06images\x18\x03 \x03(\x0b\x32$.graspd.v1.DetectRequest.ImagesEntry\x12)\n\x07options\x18\x04 \x01(\x0b\x32\x18.graspd.v1.DetectOptions\x12\x0c\n\x04\x63\x65ll\x18\x05 \x01(\t\x1a-\n\x0bImagesEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x0c:\x02\x38\x01\"\xbd\x02\n\rDetectOptions\x12\x15\n\rend_effectors\x18\x01 \x03(\t\x12\x12\n\x05top_k\x18\x02 \x01(\x05H\x00\x88\x01\x01\x12\x1b\n\x0emin_distance_m\x18\x03 \x01(\x01H\x01\x88\x01\x01\x12\x0e\n\x06\x66rames\x18\x04 \x03(\t\x12)\n\x08\x62in_size\x18\x05 \x01(\x0b\x32\x12.graspd.v1.BinSizeH\x02\x88\x01\x01\x12&\n\x08\x62in_pose\x18\x06 \x01(\x0b\x32\x0f.graspd.v1.PoseH\x03\x88\x01\x01\x12\x14\n\x07picture\x18\x07 \x01(\x08H\x04\x88\x01\x01\x12\x18\n\x0b\x63\x61mera_view\x18\x08 \x01(\x05H\x05\x88\x01\x01\x42\x08\n\x06_top_kB\x11\n\x0f_min_distance_mB\x0b\n\t_bin_sizeB\x0b\n\t_bin_poseB\n\n\x08_pictureB\x0e\n\x0c_camera_view\"s\n\x07\x42inSize\x12\x15\n\x08length_m\x18\x01 \x01(\x01H\x00\x88\x01\x01\x12\x14\n\x07width_m\x18\x02 \x01(\x01H\x01\x88\x01\x01\x12\x15\n\x08height_m\x18\x03 \x01(\x01H\x02\x88\x01\x01\x42\x0b\n\t_length_mB\n\n\x08_width_mB\x0b\n\t_height_m\"*\n\x07Vector3\x12\t\n\x01x\x18\x01 \x01(\x01\x12\t\n\x01y\x18\x02 \x01(\x01\x12\t\n\x01z\x18\x03 \x01(\x01\"8\n\nQuaternion\x12\t\n\x01x\x18\x01 \x01(\x01\x12\t\n\x01y\x18\x02 \x01(\x01\x12\t\n\x01z\x18\x03 \x01(\x01\x12\t\n\x01w\x18\x04 \x01(\x01\"X\n\x04Pose\x12$\n\x08position\x18\x01 \x01(\x0b\x32\x12.graspd.v1.Vector3\x12*\n\x0borientation\x18\x02 \x01(\x0b\x32\x15.graspd.v1.Quaternion\"\x92\x01\n\x05Poses\x12!\n\x03\x62in\x18\x01 \x01(\x0b\x32\x0f.graspd.v1.PoseH\x00\x88\x01\x01\x12$\n\x06\x63\x61mera\x18\x02 \x01(\x0b\x32\x0f.graspd.v1.PoseH\x01\x88\x01\x01\x12#\n\x05world\x18\x03 \x01(\x0b\x32\x0f.graspd.v1.PoseH\x02\x88\x01\x01\x42\x06\n\x04_binB\t\n\x07_cameraB\x08\n\x06_world\"\xf6\x01\n\x05Grasp\x12\x0c\n\x04rank\x18\x01 \x01(\x05\x12\r\n\x05score\x18\x02 \x01(\x01\x12\x14\n\x0c\x65nd_effector\x18\x03 \x01(\t\x12\x1f\n\x05poses\x18\x04 \x01(\x0b\x32\x10.graspd.v1.Poses\x12\x18\n\x0b\x61ngle_index\x18\x05 \x01(\x05H\x00\x88\x01\x01\x12\x16\n\tangle_rad\x18\x06 \x01(\x01H\x01\x88\x01\x01\x12\x14\n\x07width_m\x18\x07 \x01(\x01H\x02\x88\x01\x01\x12\'\n\x0b\x63ontact_bin\x18\x08 \x01(\x0b\x32\x12.graspd.v1.Vector3B\x0e\n\x0c_angle_indexB\x0c\n\n_angle_radB\n\n\x08_width_m\"\xa3\x02\n\x07\x42inInfo\x12#\n\npose_world\x18\x01 \x01(\x0b\x32\x0f.graspd.v1.Pose\x12\x0e\n\x06size_m\x18\x02 \x03(\x01\x12\x11\n\tlocalized\x18\x03 \x01(\x08\x12\x18\n\x0b\x66it_quality\x18\x04 \x01(\x01H\x00\x88\x01\x01\x12\x39\n\x0cpart_quality\x18\x05 \x03(\x0b\x32#.graspd.v1.BinInfo.PartQualityEntry\x12\x17\n\nconfidence\x18\x06 \x01(\x01H\x01\x88\x01\x01\x12\x0f\n\x07suspect\x18\x07 \x01(\x08\x1a\x32\n\x10PartQualityEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\x42\x0e\n\x0c_fit_qualityB\r\n\x0b_confidence\"<\n\nScorerInfo\x12\x0e\n\x06scorer\x18\x01 \x01(\t\x12\r\n\x05model\x18\x02 \x01(\t\x12\x0f\n\x07version\x18\x03 \x01(\t\"\x93\x03\n\x0e\x44\x65tectResponse\x12\x12\n\nrequest_id\x18\x01 \x01(\t\x12 \n\x06grasps\x18\x02 \x03(\x0b\x32\x10.graspd.v1.Grasp\x12\x1f\n\x03\x62in\x18\x03 \x01(\x0b\x32\x12.graspd.v1.BinInfo\x12<\n\ntimings_ms\x18\x04 \x03(\x0b\x32(.graspd.v1.DetectResponse.TimingsMsEntry\x12\x37\n\x07scorers\x18\x05 \x03(\x0b\x32&.graspd.v1.DetectResponse.ScorersEntry\x12\x10\n\x08warnings\x18\x06 \x03(\t\x12\x18\n\x0bpicture_png\x18\x07 \x01(\x0cH\x00\x88\x01\x01\x1a\x30\n\x0eTimingsMsEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x01:\x02\x38\x01\x1a\x45\n\x0cScorersEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12$\n\x05value\x18\x02 \x01(\x0b\x32\x15.graspd.v1.ScorerInfo:\x02\x38\x01\x42\x0e\n\x0c_picture_png\"&\n\x05\x45rror\x12\x0c\n\x04kind\x18\x01 \x01(\t\x12\x0f\n\x07message\x18\x02 \x01(\t\"}\n\x0cStreamResult\x12\x12\n\nrequest_id\x18\x01 \x01(\t\x12+\n\x06result\x18\x02 \x01(\x0b\x32\x19.graspd.v1.DetectResponseH\x00\x12!\n\x05\x65rror\x18\x03 \x01(\x0b\x32\x10.graspd.v1.ErrorH\x00\x42\t\n\x07outcome2\x8e\x01\n\x06Graspd\x12=\n\x06\x44\x65tect\x12\x18.graspd.v1.DetectRequest\x1a\x19.graspd.v1.DetectResponse\x12\x45\n\x0c\x44\x65tectStream\x12\x18.graspd.v1.DetectRequest\x1a\x17.graspd.v1.StreamResult(\x01\x30\x01\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -41,39 +41,39 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_DETECTRESPONSE_SCORERSENTRY']._loaded_options = None
   _globals['_DETECTRESPONSE_SCORERSENTRY']._serialized_options = b'8\001'
   _globals['_DETECTREQUEST']._serialized_start=83
-  _globals['_DETECTREQUEST']._serialized_end=302
-  _globals['_DETECTREQUEST_IMAGESENTRY']._serialized_start=257
-  _globals['_DETECTREQUEST_IMAGESENTRY']._serialized_end=302
-  _globals['_DETECTOPTIONS']._serialized_start=305
-  _globals['_DETECTOPTIONS']._serialized_end=622
-  _globals['_BINSIZE']._serialized_start=624
-  _globals['_BINSIZE']._serialized_end=739
-  _globals['_VECTOR3']._serialized_start=741
-  _globals['_VECTOR3']._serialized_end=783
-  _globals['_QUATERNION']._serialized_start=785
-  _globals['_QUATERNION']._serialized_end=841
-  _globals['_POSE']._serialized_start=843
-  _globals['_POSE']._serialized_end=931
-  _globals['_POSES']._serialized_start=934
-  _globals['_POSES']._serialized_end=1080
-  _globals['_GRASP']._serialized_start=1083
-  _globals['_GRASP']._serialized_end=1329
-  _globals['_BININFO']._serialized_start=1332
-  _globals['_BININFO']._serialized_end=1623
-  _globals['_BININFO_PARTQUALITYENTRY']._serialized_start=1542
-  _globals['_BININFO_PARTQUALITYENTRY']._serialized_end=1592
-  _globals['_SCORERINFO']._serialized_start=1625
-  _globals['_SCORERINFO']._serialized_end=1685
-  _globals['_DETECTRESPONSE']._serialized_start=1688
-  _globals['_DETECTRESPONSE']._serialized_end=2091
-  _globals['_DETECTRESPONSE_TIMINGSMSENTRY']._serialized_start=1956
-  _globals['_DETECTRESPONSE_TIMINGSMSENTRY']._serialized_end=2004
-  _globals['_DETECTRESPONSE_SCORERSENTRY']._serialized_start=2006
-  _globals['_DETECTRESPONSE_SCORERSENTRY']._serialized_end=2075
-  _globals['_ERROR']._serialized_start=2093
-  _globals['_ERROR']._serialized_end=2131
-  _globals['_STREAMRESULT']._serialized_start=2133
-  _globals['_STREAMRESULT']._serialized_end=2258
-  _globals['_GRASPD']._serialized_start=2261
-  _globals['_GRASPD']._serialized_end=2403
+  _globals['_DETECTREQUEST']._serialized_end=316
+  _globals['_DETECTREQUEST_IMAGESENTRY']._serialized_start=271
+  _globals['_DETECTREQUEST_IMAGESENTRY']._serialized_end=316
+  _globals['_DETECTOPTIONS']._serialized_start=319
+  _globals['_DETECTOPTIONS']._serialized_end=636
+  _globals['_BINSIZE']._serialized_start=638
+  _globals['_BINSIZE']._serialized_end=753
+  _globals['_VECTOR3']._serialized_start=755
+  _globals['_VECTOR3']._serialized_end=797
+  _globals['_QUATERNION']._serialized_start=799
+  _globals['_QUATERNION']._serialized_end=855
+  _globals['_POSE']._serialized_start=857
+  _globals['_POSE']._serialized_end=945
+  _globals['_POSES']._serialized_start=948
+  _globals['_POSES']._serialized_end=1094
+  _globals['_GRASP']._serialized_start=1097
+  _globals['_GRASP']._serialized_end=1343
+  _globals['_BININFO']._serialized_start=1346
+  _globals['_BININFO']._serialized_end=1637
+  _globals['_BININFO_PARTQUALITYENTRY']._serialized_start=1556
+  _globals['_BININFO_PARTQUALITYENTRY']._serialized_end=1606
+  _globals['_SCORERINFO']._serialized_start=1639
+  _globals['_SCORERINFO']._serialized_end=1699
+  _globals['_DETECTRESPONSE']._serialized_start=1702
+  _globals['_DETECTRESPONSE']._serialized_end=2105
+  _globals['_DETECTRESPONSE_TIMINGSMSENTRY']._serialized_start=1970
+  _globals['_DETECTRESPONSE_TIMINGSMSENTRY']._serialized_end=2018
+  _globals['_DETECTRESPONSE_SCORERSENTRY']._serialized_start=2020
+  _globals['_DETECTRESPONSE_SCORERSENTRY']._serialized_end=2089
+  _globals['_ERROR']._serialized_start=2107
+  _globals['_ERROR']._serialized_end=2145
+  _globals['_STREAMRESULT']._serialized_start=2147
+  _globals['_STREAMRESULT']._serialized_end=2272
+  _globals['_GRASPD']._serialized_start=2275
+  _globals['_GRASPD']._serialized_end=2417
 # @@protoc_insertion_point(module_scope)

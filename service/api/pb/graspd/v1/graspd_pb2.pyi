@@ -8,7 +8,7 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 DESCRIPTOR: _descriptor.FileDescriptor
 
 class DetectRequest(_message.Message):
-    __slots__ = ("request_id", "scene", "images", "options")
+    __slots__ = ("request_id", "scene", "images", "options", "cell")
     class ImagesEntry(_message.Message):
         __slots__ = ("key", "value")
         KEY_FIELD_NUMBER: _ClassVar[int]
@@ -20,11 +20,13 @@ class DetectRequest(_message.Message):
     SCENE_FIELD_NUMBER: _ClassVar[int]
     IMAGES_FIELD_NUMBER: _ClassVar[int]
     OPTIONS_FIELD_NUMBER: _ClassVar[int]
+    CELL_FIELD_NUMBER: _ClassVar[int]
     request_id: str
     scene: _struct_pb2.Struct
     images: _containers.ScalarMap[str, bytes]
     options: DetectOptions
-    def __init__(self, request_id: _Optional[str] = ..., scene: _Optional[_Union[_struct_pb2.Struct, _Mapping]] = ..., images: _Optional[_Mapping[str, bytes]] = ..., options: _Optional[_Union[DetectOptions, _Mapping]] = ...) -> None: ...
+    cell: str
+    def __init__(self, request_id: _Optional[str] = ..., scene: _Optional[_Union[_struct_pb2.Struct, _Mapping]] = ..., images: _Optional[_Mapping[str, bytes]] = ..., options: _Optional[_Union[DetectOptions, _Mapping]] = ..., cell: _Optional[str] = ...) -> None: ...
 
 class DetectOptions(_message.Message):
     __slots__ = ("end_effectors", "top_k", "min_distance_m", "frames", "bin_size", "bin_pose", "picture", "camera_view")
