@@ -279,8 +279,9 @@ class RefineConfig(_Config):
     target_max_height_share: float = Field(
         0.5,
         gt=0,
-        description="... nor farther than this share of the bin's height: around a shallow "
-        "tray the ground lies within 4 cm of its rim, and facing up as the rim does",
+        description="... nor farther than this share of the bin's height (nor is the data "
+        "taken that far from the model): around a shallow tray the ground, and inside it the "
+        "floor, lie within 4 cm of its rim, and face up as the rim does",
     )
     target_min_normal_cos: float = Field(
         0.5,
@@ -422,6 +423,12 @@ class FitQualityConfig(_Config):
 class SurfaceConfig(_Config):
     """A flat surface as the container: the support plane (localization.surface)."""
 
+    stride: int = Field(
+        4,
+        ge=1,
+        description="every this many points of the cloud are voxelized for the plane: camera "
+        "points lie 1-2 mm apart, so a quarter of them still fills every voxel",
+    )
     voxel_m: float = Field(0.005, gt=0, description="voxel of the cloud the plane is fitted to")
     min_points: int = Field(200, ge=3, description="fewer voxels: the images show almost nothing")
     ransac_distance_m: float = Field(
@@ -491,11 +498,19 @@ class MeshConfig(_Config):
     near_margin_m: float = Field(
         0.03, gt=0, description="data this close to the mesh's box at the first pose is fitted"
     )
+    fit_stride: int = Field(
+        4,
+        ge=1,
+        description="every this many points of the cloud are fitted (a mesh spans the whole "
+        "container, and camera points lie 1-2 mm apart: a quarter still fills the 6 mm "
+        "voxels ICP fits) ...",
+    )
     icp_max_points: int = Field(
         4000,
         ge=100,
-        description="ICP fits at most this many of those points (a seeded sample): a mesh "
-        "spans the whole container, floor and parts included, not just a rim and wall band",
+        description="... and of those, at most this many (a seeded sample), with their "
+        "normals: a mesh spans the whole container, floor and parts included, not just a rim "
+        "and wall band",
     )
     floor_min_normal_cos: float = Field(
         0.8,

@@ -445,6 +445,7 @@ def _refine_at(
     refine = config.refine
     centres = np.array([v.T_world_camera[:3, 3] for v in views])
     margin = refine.near_margin_measured_m if any(measured) else refine.near_margin_m
+    margin = min(margin, refine.target_max_height_share * size[2])
     near = near_model(points_world, T_world_bin, size, margin, config.model.wall_band_m)
     fine = voxel_downsample(points_world[near], config.fine_voxel_m, view_ids=view_ids[near])
     fine_normals = nearby_normals(

@@ -137,25 +137,27 @@ def _refine(
     config: LocalizationConfig,
     from_prior: bool,
 ) -> Hypothesis:
-    """ICP of the mesh's samples from a first pose (twice from a prior, as for a box), then
-    the fit judged."""
+    """ICP of the mesh's samples from a first pose (twice from a prior, as for a box), on a
+    seeded sample of the data in the container, then the fit judged."""
+    stride = config.mesh.fit_stride
     near_points, near_ids = _in_box(
-        points_world, view_ids, T_world_bin, size, config.mesh.near_margin_m
+        points_world[::stride], view_ids[::stride], T_world_bin, size, config.mesh.near_margin_m
     )
     centres = np.array([v.T_world_camera[:3, 3] for v in views])
     fine = voxel_downsample(near_points, config.fine_voxel_m, view_ids=near_ids)
-    normals = nearby_normals(
-        fine.points,
-        config.refine.normal_radius_m,
-        config.refine.normal_neighbors,
-        centres[fine.view_ids],
-    )
     rng = np.random.default_rng(config.mesh.seed)
-    for _ in range(config.prior_passes if from_prior else 1):
-        target = np.flatnonzero(model_target(fine.points, normals, T_world_bin, model, config))
-        if len(target) > config.mesh.icp_max_points:
-            target = rng.choice(target, config.mesh.icp_max_points, replace=False)
-        T_world_bin = icp_to_model(T_world_bin, model, fine.points[target], config)
+    keep = np.arange(len(fine.points))
+    if len(keep) > config.mesh.icp_max_points:
+        keep = np.sort(rng.choice(keep, config.mesh.icp_max_points, replace=False))
+    points = fine.points[keep]
+    normals = nearby_normals(
+        points, config.refine.normal_radius_m, config.refine.normal_neighbors,
+        centres[fine.view_ids[keep]],
+    )  # fmt: skip
+    for k in range(config.prior_passes if from_prior else 1):
+        target = model_target(points, normals, T_world_bin, model, config)
+        distances = config.refine.icp_distances_m[1 if k else 0 :]
+        T_world_bin = icp_to_model(T_world_bin, model, points[target], config, distances)
     check = judge_model(T_world_bin, model, views, config)
     confidence, doubts = judge(check, config)
     return Hypothesis(T_world_bin, size, 0.0, (False, False, False), check, [], confidence, doubts)

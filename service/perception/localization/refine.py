@@ -105,7 +105,8 @@ def level_on_floor(
     the correction would be large (then the floor data is something else)."""
     c = config.refine
     L, W, _ = size
-    p = transform_points(invert(T_world_bin), points)
+    boxed = _near_floor(points, T_world_bin, size, c.level_band_m)
+    p = transform_points(invert(T_world_bin), boxed)
     on = (
         (np.abs(p[:, 0]) < L / 2 - c.level_inset_m)
         & (np.abs(p[:, 1]) < W / 2 - c.level_inset_m)
@@ -127,6 +128,25 @@ def level_on_floor(
         return T_world_bin @ make_transform(np.eye(3), [0.0, 0.0, plane[2]])
     R = Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.arccos(normal[2])).as_matrix()
     return T_world_bin @ make_transform(R, [0.0, 0.0, plane[2]])
+
+
+def _near_floor(
+    points: np.ndarray, T_world_bin: np.ndarray, size: Size, band_m: float
+) -> np.ndarray:
+    """The points inside the world-axis box around a bin's floor, `band_m` above and below it
+    (a cheap first cut before the transform to the bin frame)."""
+    L, W, _ = size
+    corners = np.array(
+        [
+            [sx * L / 2, sy * W / 2, sz * band_m]
+            for sx in (-1, 1)
+            for sy in (-1, 1)
+            for sz in (-1, 1)
+        ]
+    )
+    world = transform_points(T_world_bin, corners)
+    low, high = world.min(axis=0), world.max(axis=0)
+    return points[np.all((points >= low) & (points <= high), axis=1)]
 
 
 def held_axes(

@@ -32,7 +32,7 @@ def localize_surface(
     """The workspace frame on the support plane. points_world: (N, 3) metres. Raises
     BinNotFoundError when no plane carries enough of the data."""
     c = config.surface
-    coarse = voxel_downsample(points_world, c.voxel_m).points
+    coarse = voxel_downsample(points_world[:: c.stride], c.voxel_m).points
     if len(coarse) < c.min_points:
         raise BinNotFoundError(
             f"surface not found: only {len(coarse)} points at {c.voxel_m * 100:g} cm "
