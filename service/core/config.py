@@ -317,7 +317,11 @@ class RefineConfig(_Config):
         description="... and by at most this tilt (more: the data is not the floor)",
     )
     axis_facing_cos: float = Field(
-        0.7, ge=0, le=1, description="fitted data facing within 45 degrees of a bin axis ..."
+        0.7,
+        ge=0,
+        le=1,
+        description="data (and, in the judge, visible wall points) facing within 45 degrees "
+        "of a bin axis hold the bin's position along it ...",
     )
     min_axis_points: int = Field(
         2,
@@ -402,14 +406,6 @@ class FitQualityConfig(_Config):
     )
     min_side_stations: int = Field(
         10, ge=1, description="a side of the rim seen at this many stations is judged alone ..."
-    )
-    facing_axis_cos: float = Field(
-        0.7,
-        ge=0,
-        le=1,
-        description="a visible wall point facing within 45 degrees of a bin axis confirms the "
-        "position along it (with the rim's ends: along an axis neither confirms, a fit is "
-        "suspect)",
     )
     min_side_share: float = Field(
         0.5,

@@ -234,8 +234,8 @@ def answer(
     best: Hypothesis, doubts: list[str], views: list[View], config: LocalizationConfig
 ) -> BinFit:
     """The chosen hypothesis as an answer: refused when not sure enough, suspect (with the
-    reasons first among the warnings) when not quite sure or when `doubts` go beyond its
-    own."""
+    reasons first among the warnings) when not quite sure or when there is any doubt (its
+    own, or `doubts` about the choice among hypotheses)."""
     warnings = list(best.warnings)
     if len(views) > 1:
         warnings += disagreeing_views(best.T_world_bin, best.size, views, config, best.wall_slope)

@@ -52,7 +52,7 @@ def localize_mesh(
         near = _refine(points_world, view_ids, views, model, prior.T_world_bin, size, config, True)
         sure = near.confidence >= config.suspect_confidence and not near.doubts
         if sure and within_window(near.T_world_bin, prior, size):
-            return answer(near, [], views, config)
+            return answer(near, near.doubts, views, config)
     fits = [
         _refine(points_world, view_ids, views, model, T_first @ turn, size, config, False)
         for T_first in _register(points_world, view_ids, views, mesh, size, config, prior)
@@ -64,7 +64,7 @@ def localize_mesh(
             f"the container of {mesh.source} is not found within the cell profile's window "
             "(moved, or out of view): check the cell with `graspd cell check`"
         )
-    return answer(fit, [], views, config)
+    return answer(fit, fit.doubts, views, config)
 
 
 def _register(

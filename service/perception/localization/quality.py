@@ -133,7 +133,8 @@ def judge_model(
             name
             for axis, name in ((0, "length"), (1, "width"))
             if not any(SIDES[2 * axis + k] in shares for k in (0, 1))
-            and (np.abs(shape.normals[walls_seen, axis]) > c.facing_axis_cos).sum() < c.min_visible
+            and (np.abs(shape.normals[walls_seen, axis]) > config.refine.axis_facing_cos).sum()
+            < c.min_visible
         )
     for name, part in (("walls", WALL), ("floor", FLOOR)):
         if (visible & (shape.part == part)).sum() >= c.min_visible:
