@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -29,11 +30,8 @@ from service.core.config import SQUARE_BIN_M, LocalizationConfig, PreprocessConf
 from service.core.errors import BinNotFoundError
 from service.core.geometry import make_transform, rotation_angle_rad, rotation_z
 from service.core.scene import PosePrior, load_scene
-from service.perception.localization.localize import localize_bin, tray_config
-from service.perception.localization.mesh_fit import localize_mesh
 from service.perception.localization.mesh_model import load_bin_mesh
-from service.perception.localization.surface import localize_surface
-from service.perception.pipeline import fuse_views
+from service.perception.pipeline import fuse_views, localize_container
 from training.sim.hard_cases import CONDITIONS, hard_case
 from training.sim.render import BinGeometry, inner_surface_mesh
 
@@ -66,23 +64,16 @@ def localize(scene, T_prior: np.ndarray | None = None, prior: PosePrior | None =
     """(fit or None if refused, milliseconds); a surface is fitted under the pose `T_prior`,
     a bin (or its `mesh`) near the cell's `prior` if one is given."""
     cloud = fuse_views(scene.views, PreprocessConfig().max_range_m)
+    surface = scene.container == "surface"
+    framed = replace(
+        scene,
+        T_world_bin=T_prior if surface else None,
+        pose_prior=None if surface else prior,
+        bin_mesh=mesh,
+    )
     start = time.perf_counter()
     try:
-        if mesh is not None:
-            fit = localize_mesh(
-                cloud.points, cloud.view_ids, scene.views, mesh, LocalizationConfig(), prior
-            )
-        elif scene.container == "surface":
-            fit = localize_surface(
-                cloud.points, scene.views, scene.bin_size_m, T_prior, LocalizationConfig()
-            )
-        else:
-            config = LocalizationConfig()
-            if scene.container == "tray":
-                config = tray_config(config)
-            fit = localize_bin(
-                cloud.points, cloud.view_ids, scene.views, scene.bin_size_m, config, prior
-            )
+        fit = localize_container(cloud, framed, LocalizationConfig())
     except BinNotFoundError:
         fit = None
     return fit, (time.perf_counter() - start) * 1000

@@ -101,20 +101,11 @@ def add_cell_parser(sub: argparse._SubParsersAction) -> None:
 
 def _localize(scene: Scene, mesh: BinMesh | None = None):
     """The fit of a scene's container (its mesh, if given), without a prior (BinFit)."""
-    from service.perception.localization.localize import localize_bin, tray_config
-    from service.perception.localization.mesh_fit import localize_mesh
-    from service.perception.localization.surface import localize_surface
-    from service.perception.pipeline import fuse_views
+    from service.perception.pipeline import fuse_views, localize_container
 
     cloud = fuse_views(scene.views, PreprocessConfig().max_range_m)
-    config = LocalizationConfig()
-    if scene.container == "surface":
-        return localize_surface(cloud.points, scene.views, scene.bin_size_m, None, config)
-    if mesh is not None:
-        return localize_mesh(cloud.points, cloud.view_ids, scene.views, mesh, config)
-    if scene.container == "tray":
-        config = tray_config(config)
-    return localize_bin(cloud.points, cloud.view_ids, scene.views, scene.bin_size_m, config)
+    unaided = replace(scene, T_world_bin=None, pose_prior=None, bin_mesh=mesh)
+    return localize_container(cloud, unaided, LocalizationConfig())
 
 
 def _mesh(path: Path) -> BinMesh:
@@ -155,7 +146,7 @@ def _run_init(args: argparse.Namespace) -> int:
     except (OSError, ValueError, GraspdError) as exc:
         return _refused(exc)
     try:
-        fit = _localize(replace(scene, T_world_bin=None), mesh)
+        fit = _localize(scene, mesh)
     except GraspdError as exc:
         print(f"error: {args.scene}: {exc}", file=sys.stderr)
         return exc.kind.exit_status
@@ -228,7 +219,7 @@ def _run_check(args: argparse.Namespace) -> int:
         print(f"error: {args.profile}: has no commissioned pose to check against", file=sys.stderr)
         return EXIT_REFUSED
     try:
-        fit = _localize(replace(scene, T_world_bin=None, pose_prior=None), mesh)
+        fit = _localize(scene, mesh)
     except GraspdError as exc:
         print(f"error: {args.scene}: {exc}", file=sys.stderr)
         return exc.kind.exit_status

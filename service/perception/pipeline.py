@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from service.core.config import PipelineConfig, PreprocessConfig
+from service.core.config import LocalizationConfig, PipelineConfig, PreprocessConfig
 from service.core.errors import BinNotFoundError
 from service.core.geometry import invert, transform_points
 from service.core.scene import Scene, View
@@ -135,6 +135,25 @@ class PreprocessResult:
     warnings: list[str] = field(default_factory=list)
 
 
+def localize_container(world: WorldCloud, scene: Scene, config: LocalizationConfig) -> BinFit:
+    """The scene's container localized, as its kind says: a surface's support plane (under the
+    given or commissioned pose, if any), a mesh container, a tray (levelled on its floor) or a
+    bin, near the cell's prior when the scene has one."""
+    if scene.container == "surface":
+        prior = scene.pose_prior
+        T_near = scene.T_world_bin if prior is None else prior.T_world_bin
+        return localize_surface(world.points, scene.views, scene.bin_size_m, T_near, config)
+    if scene.bin_mesh is not None:
+        return localize_mesh(
+            world.points, world.view_ids, scene.views, scene.bin_mesh, config, scene.pose_prior
+        )
+    if scene.container == "tray":
+        config = tray_config(config)
+    return localize_bin(
+        world.points, world.view_ids, scene.views, scene.bin_size_m, config, scene.pose_prior
+    )
+
+
 class _Stopwatch:
     def __init__(self) -> None:
         self.ms: dict[str, float] = {}
@@ -160,37 +179,8 @@ def preprocess(scene: Scene, config: PipelineConfig | None = None) -> Preprocess
     counts["points"] = len(world.points)
 
     with clock.stage("localize"):
-        if scene.container == "surface":
-            prior = scene.pose_prior
-            T_near = scene.T_world_bin if prior is None else prior.T_world_bin
-            fit = localize_surface(
-                world.points, scene.views, scene.bin_size_m, T_near, config.localization
-            )
-            T_world_bin, size = fit.T_world_bin, fit.size_m
-            warnings += fit.warnings
-        elif scene.T_world_bin is None and scene.bin_mesh is not None:
-            fit = localize_mesh(
-                world.points,
-                world.view_ids,
-                scene.views,
-                scene.bin_mesh,
-                config.localization,
-                scene.pose_prior,
-            )
-            T_world_bin, size = fit.T_world_bin, fit.size_m
-            warnings += fit.warnings
-        elif scene.T_world_bin is None:
-            localization = config.localization
-            if scene.container == "tray":
-                localization = tray_config(localization)
-            fit = localize_bin(
-                world.points,
-                world.view_ids,
-                scene.views,
-                scene.bin_size_m,
-                localization,
-                scene.pose_prior,
-            )
+        if scene.T_world_bin is None or scene.container == "surface":
+            fit = localize_container(world, scene, config.localization)
             T_world_bin, size = fit.T_world_bin, fit.size_m
             warnings += fit.warnings
         else:
