@@ -5,7 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.core.config import GRIPPER_TIP_CLEARANCE_M, SuctionCup, TwoFingerGripper
+from service.core.config import (
+    GRIPPER_TIP_CLEARANCE_M,
+    PILE_TOP_WEIGHT_ON_FLOOR,
+    SuctionCup,
+    TwoFingerGripper,
+)
 from service.core.geometry import quaternion_xyzw, rotation_from_quaternion
 from service.grasping.grasp_geometry import (
     cup_patches,
@@ -100,6 +105,58 @@ def test_gripper_opening_measures_a_turned_part_at_its_widest_under_the_finger()
     assert opening.face_angle_rad[0] > np.arctan(gripper.friction)
 
 
+def test_bilinear_sampling_interpolates_between_pixel_centres():
+    from service.perception.heightmap import sample_bilinear
+
+    image = np.array([[0.0, 1.0], [2.0, 3.0]])
+    uv = np.array([[0.0, 0.0], [1.0, 1.0], [0.5, 0.0], [0.5, 0.5], [-3.0, 9.0]])
+    np.testing.assert_allclose(sample_bilinear(image, uv), [0.0, 3.0, 0.5, 1.5, 2.0])
+
+
+def _turned_box(angle_rad: float, size_m: float = 0.04, height_m: float = 0.04):
+    """A square box of `size_m` turned `angle_rad` about z, centred at the origin."""
+    grid = HeightmapGrid(BIN[0], BIN[1])
+    xy = grid.centres()
+    u = xy[..., 0] * np.cos(angle_rad) + xy[..., 1] * np.sin(angle_rad)
+    v = -xy[..., 0] * np.sin(angle_rad) + xy[..., 1] * np.cos(angle_rad)
+    inside = (np.abs(u) < size_m / 2) & (np.abs(v) < size_m / 2)
+    return grid, np.where(inside, height_m, 0.0).astype(np.float32)
+
+
+def test_a_corner_under_the_finger_is_not_measured_square():
+    """A 40 mm box turned 45 degrees and closed along y through its centre: each finger meets
+    a corner, where the faces either side run at 45 degrees to it. A fit across the whole
+    finger would average the two sides to square; the finger's faces say 45. (Within 10
+    degrees: on 2 mm cells a turned edge is a staircase.)"""
+    gripper = TwoFingerGripper()
+    grid, height = _turned_box(np.radians(45.0))
+    opening = gripper_opening(height, grid, np.array([[0.0, 0.0, 0.04]]), np.zeros(1), gripper)
+    assert opening.face_angle_rad[0] == pytest.approx(np.radians(45.0), abs=np.radians(10))
+    assert not opening.holds(gripper.friction)[0]
+    grid, height = _turned_box(np.radians(10.0))
+    opening = gripper_opening(height, grid, np.array([[0.0, 0.0, 0.04]]), np.zeros(1), gripper)
+    assert opening.face_angle_rad[0] == pytest.approx(np.radians(10.0), abs=np.radians(10))
+    assert opening.face_tilt_rad[0] < np.radians(5), "a box's faces are vertical"
+    assert opening.holds(gripper.friction)[0]
+
+
+def test_a_finger_on_a_sloping_face_slips():
+    """A ridge 40 mm high whose sides slope 45 degrees from vertical, closed across it: seen
+    from above its outline is square to the fingers, but the faces they press on slope past
+    the friction cone; a ridge with sides 10 degrees from vertical holds."""
+    gripper = TwoFingerGripper()
+    grid = HeightmapGrid(BIN[0], BIN[1])
+    y = np.abs(grid.centres()[..., 1])
+    for slope_deg, held in ((45.0, False), (10.0, True)):
+        ridge = 0.04 - np.maximum(y - 0.005, 0.0) / np.tan(np.radians(slope_deg))
+        height = np.clip(ridge, 0.0, None).astype(np.float32)
+        contact = np.array([[0.0, 0.0, 0.04]])
+        opening = gripper_opening(height, grid, contact, np.zeros(1), gripper)
+        assert opening.face_angle_rad[0] < np.radians(5), "square seen from above"
+        assert opening.face_tilt_rad[0] == pytest.approx(np.radians(slope_deg), abs=np.radians(8))
+        assert bool(opening.holds(gripper.friction)[0]) is held
+
+
 def test_fingertips_stop_above_the_surface_under_them():
     gripper = TwoFingerGripper()
     grid, height = _box_heightmap(0.03, 0.05)
@@ -145,30 +202,78 @@ def test_cup_patches_fit_the_surface_under_the_cup():
     x, y = x.ravel(), y.ravel()
     tilted = np.c_[x, y, 0.05 + 0.5 * x]  # a face tilted 26.6 degrees about y
     centres = np.array([[0.0, 0.0, 0.05]])
-    rms, normal, count = cup_patches(tilted, centres, 0.01)
-    assert rms[0] < 1e-9 and count[0] >= 8
-    np.testing.assert_allclose(normal[0], np.array([-0.5, 0, 1]) / np.hypot(0.5, 1), atol=1e-9)
+    patch = cup_patches(tilted, centres, 0.01)
+    assert patch.rms_m[0] < 1e-9 and patch.count[0] >= 8 and patch.lip_m[0] < 1e-9
+    expected = np.array([-0.5, 0, 1]) / np.hypot(0.5, 1)
+    np.testing.assert_allclose(patch.normal[0], expected, atol=1e-9)
     edge = np.c_[x, y, np.where(x < 0.0, 0.05, 0.02)]  # a box's edge with the floor beside it
-    assert cup_patches(edge, centres, 0.01)[0][0] > SuctionCup().seal_tolerance_m
-    assert np.isinf(cup_patches(tilted, np.array([[0.5, 0.5, 0.0]]), 0.01)[0][0])  # no points
+    assert cup_patches(edge, centres, 0.01).rms_m[0] > SuctionCup().seal_tolerance_m
+    assert np.isinf(cup_patches(tilted, np.array([[0.5, 0.5, 0.0]]), 0.01).rms_m[0])  # no points
 
 
-def test_suction_patches_fitted_in_batches_give_the_grasps_of_one_batch(monkeypatch):
-    """The detector fits cup patches best-first in batches and stops once top_k grasps are
-    kept; the answer is the one a single batch of every candidate gives."""
+def test_a_cup_over_an_edge_the_camera_cannot_see_beside_has_no_lip_there():
+    """A box's top whose edge is 6 mm from the cup's centre, nothing seen beyond it (the
+    shadow a tall part casts): every point under the cup is on one plane, but the lip hangs
+    over the edge."""
+    x, y = np.meshgrid(np.arange(-0.05, 0.05, 0.002), np.arange(-0.05, 0.05, 0.002))
+    top = np.c_[x.ravel(), y.ravel(), np.full(x.size, 0.05)]
+    top = top[top[:, 0] < 0.006]
+    centres = np.array([[0.0, 0.0, 0.05], [-0.02, 0.0, 0.05]])
+    patch = cup_patches(top, centres, 0.01)
+    assert patch.rms_m.max() < 1e-9, "flat inside the cup either way"
+    assert np.isinf(patch.lip_m[0]), "the lip over the edge finds no surface"
+    assert patch.lip_m[1] < 1e-9, "14 mm in from the edge the whole lip rests on the top"
+
+
+def test_a_curved_surface_lifts_the_lip_off_the_fitted_plane():
+    """A cylinder of 20 mm radius lying along y: the 20 mm cup's lip stands 2.7 mm off its
+    tangent plane at the sides, and some 1.7 mm off the best-fit plane of the points under
+    it; a cylinder of 100 mm radius stays within the seal tolerance."""
+    x, y = np.meshgrid(np.arange(-0.015, 0.015, 0.001), np.arange(-0.015, 0.015, 0.001))
+    x, y = x.ravel(), y.ravel()
+    centres = np.array([[0.0, 0.0, 0.05]])
+    tolerance = SuctionCup().seal_tolerance_m
+    for radius, seals in ((0.02, False), (0.1, True)):
+        cloud = np.c_[x, y, 0.05 + np.sqrt(radius**2 - x**2) - radius]
+        assert bool(cup_patches(cloud, centres, 0.01).lip_m[0] <= tolerance) is seals
+
+
+def test_candidates_measured_in_batches_give_the_grasps_of_one_batch(monkeypatch):
+    """The detector measures cup patches and gripper openings best-first in batches and stops
+    once top_k grasps are kept; the answer is the one a single batch of every candidate
+    gives."""
     from pathlib import Path
 
-    from service.api.schemas import DetectOptions
     from service.client import load_request
     from service.core.scene import sample_scene_dir
     from service.grasping import detector as detector_module
 
     models = Path(__file__).resolve().parent.parent / "models"
-    detector = detector_module.Detector(models, {"suction": "auto"})
-    request = load_request(sample_scene_dir(), DetectOptions(end_effectors=["suction"]))
-    monkeypatch.setattr(detector_module, "PATCH_BATCH", 3)  # many batches
+    detector = detector_module.Detector(models, {"suction": "auto", "gripper": "auto"})
+    request = load_request(sample_scene_dir())
+    monkeypatch.setattr(detector_module, "CANDIDATE_BATCH", 3)  # many batches
     batched = detector.detect(request)
-    monkeypatch.setattr(detector_module, "PATCH_BATCH", 10**6)
+    monkeypatch.setattr(detector_module, "CANDIDATE_BATCH", 10**6)
     whole = detector.detect(request)
     assert [g.poses.bin for g in batched.grasps] == [g.poses.bin for g in whole.grasps]
-    assert len(batched.grasps) > 1
+    assert [g.width_m for g in batched.grasps] == [g.width_m for g in whole.grasps]
+    for effector in ("suction", "gripper"):
+        assert len([g for g in batched.grasps if g.end_effector == effector]) > 1
+
+
+def test_the_gripper_baseline_prefers_the_top_of_the_pile():
+    """Two identical 30 mm bars, one on the floor and one on a 20 mm plate: the same grip,
+    but the lower one is what others would lie on, so it scores less (pile_top_weight)."""
+    from service.grasping.baseline import gripper_scores_on
+
+    gripper = TwoFingerGripper()
+    grid = HeightmapGrid(BIN[0], BIN[1])
+    xy = grid.centres()
+    bar = (np.abs(xy[..., 1]) < 0.015) & (np.abs(np.abs(xy[..., 0]) - 0.1) < 0.04)
+    plate = np.abs(xy[..., 0] - 0.1) < 0.09
+    height = np.where(bar, 0.03, 0.0) + np.where(plate, 0.02, 0.0)
+    tops = np.array([[-0.1, 0.0, 0.03], [0.1, 0.0, 0.05]])
+    low, high = gripper_scores_on(grid, height.astype(np.float32), tops, gripper)[0]
+    assert low > 0 and high > 0
+    floor = PILE_TOP_WEIGHT_ON_FLOOR
+    assert low == pytest.approx(high * (floor + (1 - floor) * 0.03 / 0.05))

@@ -19,6 +19,17 @@ GRIPPER_TIP_CLEARANCE_M = 0.002
 """The fingertips stop this far above the highest surface measured under them: the heightmap's
 2 mm cells and depth noise put a neighbour's true top up to about this much higher, and a
 fingertip that lands on it is a collision (measured by graspd-eval picks)."""
+GRIPPER_CONTACT_LEVELS = (0.2, 0.5)
+"""Heights between which a finger's contact face is measured, as fractions of the grip depth
+above the fingertips: the lower half of the grip, where a closing finger presses first on a
+face that widens downward."""
+CUP_LIP_SEARCH_M = 0.0025
+"""A sample of the cup's lip with no cloud point within this (seen from above) hangs over an
+edge or a shadow, so the cup cannot seal there: a little over the 2 mm voxel spacing."""
+PILE_TOP_WEIGHT_ON_FLOOR = 0.5
+"""Every learned or baseline score is weighted from this at the floor to 1 at the cloud's
+highest point: a part under others is often pinned (the suction baseline's weight from the
+start; rising from 0 instead picked no more on the validation split, docs/picks.md)."""
 SQUARE_BIN_M = 0.02
 """A bin whose length and width differ by less than this is square to the robot: its pose is
 the same modulo a quarter turn (the rival distance cannot tell the two apart)."""

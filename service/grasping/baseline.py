@@ -2,10 +2,11 @@
 service's fallback when no model is there. Arrays in, arrays out; bin frame, metres.
 
 - Suction: surface flatness. Within the cup's radius the points lie on a plane, facing up
-  within reach, off the bin floor.
+  within reach, off the bin floor, high in the pile.
 - Gripper: a local height peak with finger clearance. For each of the 16 closing directions,
   the point is the top of what is around it, and two fingers placed either side of it, at
-  some opening up to the maximum, reach down far enough without touching anything.
+  some opening up to the maximum, reach down far enough without touching anything; high in
+  the pile.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import maximum_filter
 
-from service.core.config import SuctionCup, TwoFingerGripper
+from service.core.config import PILE_TOP_WEIGHT_ON_FLOOR, SuctionCup, TwoFingerGripper
 from service.grasping.grasp_geometry import cup_patches
 from service.grasping.gripper_angles import GRIPPER_ANGLES, closing_direction, gripper_angle_rad
 from service.perception.heightmap import HeightmapGrid, occupancy_heightmap, sample_nearest
@@ -32,15 +33,23 @@ def suction_scores(
     best-fit plane of all points within the cup's radius seen from above, whatever their
     height (so a face's edge, with the lower surface beside it, is not flat; the pipeline's 5 cm
     normals are too smooth to vary at the cup's scale) — times reachability (normal within the
-    cup's tilt) and a preference for the top of the pile (0.5 on the floor to 1 at the highest
-    point: what lies under others is stuck). Zero on the bin floor (within 5 mm of it) and
+    cup's tilt) and pile_top_weight. Zero on the bin floor (within 5 mm of it) and
     where under 8 points support the fit."""
-    rms, _, count = cup_patches(points_bin, points_bin[query], cup.diameter_m / 2, neighbours)
+    patch = cup_patches(points_bin, points_bin[query], cup.diameter_m / 2, neighbours)
+    rms = patch.rms_m
     flat = np.exp(-((np.where(np.isfinite(rms), rms, 0.0) / flatness_m) ** 2))
     reachable = normals_bin[query, 2] >= np.cos(cup.max_tilt_rad)
     z = points_bin[query, 2]
-    on_top = 0.5 + 0.5 * z / max(float(points_bin[:, 2].max()), 1e-6)
-    return np.where(reachable & (z > 0.005) & (count >= 8), flat * on_top, 0.0)
+    on_top = pile_top_weight(z, float(points_bin[:, 2].max()))
+    return np.where(reachable & (z > 0.005) & (patch.count >= 8), flat * on_top, 0.0)
+
+
+def pile_top_weight(z_m: np.ndarray, top_m: float) -> np.ndarray:
+    """(...,) weight of grasps at heights `z_m` above the floor: PILE_TOP_WEIGHT_ON_FLOOR on
+    the floor rising linearly to 1 at `top_m`, the pile's highest point (what lies under
+    others is often pinned)."""
+    floor = PILE_TOP_WEIGHT_ON_FLOOR
+    return floor + (1.0 - floor) * np.asarray(z_m) / max(top_m, 1e-6)
 
 
 def gripper_scores(
@@ -53,8 +62,9 @@ def gripper_scores(
 ) -> np.ndarray:
     """(n, M) score in [0, 1] per closing angle of the points `query`: how far (as a fraction
     of the finger depth) two fingers either side of the point reach below it without touching
-    anything, at the best opening up to the maximum; zero unless the point is the local top
-    (nothing within 5 mm of it stands more than 3 mm higher). Unseen cells count as occupied."""
+    anything, at the best opening up to the maximum, times pile_top_weight; zero unless the
+    point is the local top (nothing within 5 mm of it stands more than 3 mm higher). Unseen
+    cells count as occupied."""
     grid, height = occupancy_heightmap(points_bin, bin_size_m, resolution_m)
     return gripper_scores_on(grid, height, points_bin[query], gripper, n)
 
@@ -96,4 +106,5 @@ def gripper_scores_on(
             depth = np.clip(reach, 0.0, gripper.finger_depth_m) / gripper.finger_depth_m
             best = np.maximum(best, np.where(reach >= gripper.min_depth_m, depth, 0.0))
         scores[k] = np.where(peak, best, 0.0)
+    scores *= pile_top_weight(p[:, 2], float(np.max(height[np.isfinite(height)], initial=0.0)))
     return np.concatenate([scores, scores]) if half != n else scores

@@ -1,6 +1,8 @@
 """Grasp detection: a request's scene -> the pipeline -> affordance scores (network or
-baseline) -> tool poses, dropped where they would hit the walls (or, for the gripper, where the
-fingers cannot reach the least grip depth beside the part), spread out, ranked.
+baseline, weighted towards the top of the pile, never on the support) -> tool poses, dropped
+where they would hit the walls or could not hold (a cup whose patch or lip departs from a
+plane; fingers that cannot reach the least grip depth beside the part, or that press on faces
+outside the friction cone), spread out, ranked.
 
 `Detector` holds the loaded networks and the settings; `detect` is safe to call from several
 threads at once (onnxruntime sessions are).
@@ -51,7 +53,7 @@ from service.core.geometry import (
     rotation_from_quaternion,
 )
 from service.core.scene import SCENE_FILE, Scene, build_scene, parse_scene_spec
-from service.grasping.baseline import gripper_scores_on, suction_scores
+from service.grasping.baseline import gripper_scores_on, pile_top_weight, suction_scores
 from service.grasping.drawing import draw_grasps
 from service.grasping.grasp_geometry import (
     GraspPose,
@@ -73,9 +75,10 @@ log = logging.getLogger("graspd.detect")
 
 CANDIDATES = 2000
 """Best-scored points turned into poses per end effector before walls and spreading."""
-PATCH_BATCH = 64
-"""Suction candidates whose cup patches are fitted at a time, best first, until top_k grasps
-are kept: most answers need only the first batch (a patch costs about 0.02 ms)."""
+CANDIDATE_BATCH = 64
+"""Candidates whose cup patches or gripper openings are measured at a time, best first, until
+top_k grasps are kept: most answers need only the first batches (a cup patch costs about
+0.02 ms, a gripper opening about 0.1 ms)."""
 
 
 @dataclass(frozen=True)
@@ -201,7 +204,7 @@ class Detector:
         warnings = list(result.warnings)
         for effector in dict.fromkeys(wanted):
             if not any(g.end_effector == effector for g in candidates):
-                warnings.append(f"no {effector} grasp found clear of the bin walls and parts")
+                warnings.append(f"no {effector} grasp found that clears the walls and would hold")
             if effector in self.random:
                 warnings.append(
                     f"{effector} scorer random: an evaluation control, not grasp detection"
@@ -229,26 +232,25 @@ class Detector:
         points, normals = result.points_bin[i], result.normals_bin[i]
         if "suction" in self.models:
             scores = self.models["suction"].network.scores(points, result.colors[i], normals)
+            scores = scores * pile_top_weight(points[:, 2], float(points[:, 2].max()))
         elif "suction" in self.random:
             scores = np.random.default_rng(RANDOM_CONTROL_SEED).random(len(points))
         else:
             scores = suction_scores(result.points_bin, result.normals_bin, i, cup)
+        scores = np.where(points[:, 2] > SUPPORT_CLEARANCE_M, scores, 0.0)  # never the support
         order = np.argsort(-scores, kind="stable")[:CANDIDATES]
         order = order[scores[order] > 0]
         contact = points[order].astype(np.float64)
         tree = cKDTree(result.points_bin[:, :2])
         rotations, clear, kept = [], np.zeros(0, dtype=bool), []
-        for start in range(0, len(order), PATCH_BATCH):  # best first, until top_k are kept
-            batch = slice(start, start + PATCH_BATCH)
-            rms, plane_normal, _ = cup_patches(
-                result.points_bin, contact[batch], cup.diameter_m / 2, tree=tree
-            )
-            fitted = np.isfinite(rms)[:, None]
-            R = suction_rotations(np.where(fitted, plane_normal, normals[order[batch]]))
+        for batch in _batches(len(order)):  # best first, until top_k are kept
+            patch = cup_patches(result.points_bin, contact[batch], cup.diameter_m / 2, tree=tree)
+            fitted = np.isfinite(patch.rms_m)[:, None]
+            R = suction_rotations(np.where(fitted, patch.normal, normals[order[batch]]))
             ok = suction_clear_of_walls(contact[batch], R, result.bin_size_m, cup)
-            ok &= rms <= cup.seal_tolerance_m  # the patch under the cup is flat enough to seal
+            ok &= patch.rms_m <= cup.seal_tolerance_m  # flat enough under the cup to seal
+            ok &= patch.lip_m <= cup.seal_tolerance_m  # and all round its lip, not over an edge
             ok &= -R[:, 2, 2] >= np.cos(cup.max_tilt_rad)  # within the arm's reach
-            ok &= contact[batch, 2] > SUPPORT_CLEARANCE_M
             if workspace is not None:
                 ok &= workspace.contains(contact[batch])
             rotations.append(R)
@@ -279,25 +281,35 @@ class Detector:
             scores = self.models["gripper"].network.scores(
                 points, result.colors[i], result.normals_bin[i]
             )
+            scores = scores * pile_top_weight(points[:, 2], float(points[:, 2].max()))
         elif "gripper" in self.random:
             rng = np.random.default_rng(RANDOM_CONTROL_SEED)
             scores = rng.random((GRIPPER_ANGLES, len(points)))
         else:
             scores = gripper_scores_on(grid, height, points, gripper)
+        scores = np.where(points[:, 2] > SUPPORT_CLEARANCE_M, scores, 0.0)  # never the support
         flat = np.argsort(-scores.ravel(), kind="stable")[:CANDIDATES]
         flat = flat[scores.ravel()[flat] > 0]
         k, m = np.divmod(flat, scores.shape[1])
         contact = points[m].astype(np.float64)
         theta = gripper_angle_rad(k, GRIPPER_ANGLES).astype(np.float64)
-        opening = gripper_opening(height, grid, contact, theta, gripper)
-        centre, width = opening.centre_bin, opening.width_m
-        clear = gripper_clear_of_walls(centre, theta, width, result.bin_size_m, gripper)
-        clear &= opening.depth_m >= gripper.min_depth_m
-        clear &= opening.face_angle_rad <= np.arctan(gripper.friction)  # no sliding off an edge
-        clear &= contact[:, 2] > SUPPORT_CLEARANCE_M
-        if workspace is not None:
-            clear &= workspace.contains(contact)
-        kept = spread_out(centre, np.flatnonzero(clear), spacing, top_k)
+        centre, width = np.zeros((0, 3)), np.zeros(0)
+        clear, kept = np.zeros(0, dtype=bool), []
+        for batch in _batches(len(flat)):  # best first, until top_k are kept
+            opening = gripper_opening(height, grid, contact[batch], theta[batch], gripper)
+            ok = gripper_clear_of_walls(
+                opening.centre_bin, theta[batch], opening.width_m, result.bin_size_m, gripper
+            )
+            ok &= opening.depth_m >= gripper.min_depth_m
+            ok &= opening.holds(gripper.friction)  # no finger slides off its face
+            if workspace is not None:
+                ok &= workspace.contains(contact[batch])
+            centre = np.concatenate([centre, opening.centre_bin])
+            width = np.concatenate([width, opening.width_m])
+            clear = np.concatenate([clear, ok])
+            kept = spread_out(centre, np.flatnonzero(clear), spacing, top_k)
+            if len(kept) == top_k:
+                break
         return [
             GraspPose(
                 "gripper",
@@ -309,6 +321,12 @@ class Detector:
             )
             for j in kept
         ]
+
+
+def _batches(count: int):
+    """Slices of range(count), CANDIDATE_BATCH long."""
+    for start in range(0, count, CANDIDATE_BATCH):
+        yield slice(start, start + CANDIDATE_BATCH)
 
 
 def scene_from_request(request: DetectRequest, cell: Cell | None = None) -> Scene:

@@ -13,9 +13,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from service.core.config import GRIPPER_TIP_CLEARANCE_M, SuctionCup, TwoFingerGripper
+from service.core.config import (
+    CUP_LIP_SEARCH_M,
+    GRIPPER_CONTACT_LEVELS,
+    GRIPPER_TIP_CLEARANCE_M,
+    SuctionCup,
+    TwoFingerGripper,
+)
 from service.grasping.gripper_angles import closing_direction
-from service.perception.heightmap import HeightmapGrid, sample_nearest
+from service.perception.heightmap import HeightmapGrid, sample_bilinear, sample_nearest
 
 
 @dataclass(frozen=True)
@@ -43,19 +49,34 @@ def suction_rotations(normals_bin: np.ndarray) -> np.ndarray:
     return np.stack([x, y, z], axis=2)
 
 
+@dataclass(frozen=True)
+class CupPatch:
+    """The surface under a cup at M centres."""
+
+    rms_m: np.ndarray
+    """(M,) rms distance of the points under the cup from their best-fit plane; inf with
+    under 8 points."""
+    normal: np.ndarray
+    """(M, 3) the plane's unit normal, facing up."""
+    count: np.ndarray
+    """(M,) how many points the plane rests on."""
+    lip_m: np.ndarray
+    """(M,) the largest distance from the plane of the points nearest to 12 samples of the
+    cup's lip; inf where a sample has no point within CUP_LIP_SEARCH_M (the lip hangs over an
+    edge or a shadow, which the points inside the cup cannot show)."""
+
+
 def cup_patches(
     points_bin: np.ndarray,
     centres_bin: np.ndarray,
     radius_m: float,
     neighbours: int = 96,
     tree: cKDTree | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> CupPatch:
     """Planes fitted to the surface under a cup at M centres: every point of the (N, 3) cloud
     within `radius_m` of a centre seen from above, whatever its height (so an edge, with the
-    lower surface beside it, is not flat). Returns (M,) rms distance of those points from their
-    best-fit plane (inf with under 8 points), (M, 3) the plane's unit normal (facing up) and
-    (M,) how many points it rests on. `tree`: a cKDTree of points_bin[:, :2], for callers
-    that fit several batches on one cloud."""
+    lower surface beside it, is not flat), and the plane's fit at the lip. `tree`: a cKDTree
+    of points_bin[:, :2], for callers that fit several batches on one cloud."""
     tree = cKDTree(points_bin[:, :2]) if tree is None else tree
     _, idx = tree.query(centres_bin[:, :2], k=neighbours, distance_upper_bound=radius_m)
     found = idx < len(points_bin)
@@ -68,7 +89,23 @@ def cup_patches(
     values, vectors = np.linalg.eigh(covariance)
     rms = np.sqrt(np.clip(values[:, 0], 0.0, None))
     normal = vectors[:, :, 0] * np.where(vectors[:, 2:3, 0] < 0, -1.0, 1.0)
-    return np.where(count >= 8, rms, np.inf), normal, count
+    e1, e2 = _tangents(normal)
+    phi = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
+    lip = centres_bin[:, None, :] + radius_m * (
+        np.cos(phi)[None, :, None] * e1[:, None, :] + np.sin(phi)[None, :, None] * e2[:, None, :]
+    )  # (M, 12, 3) in the fitted plane
+    _, nearest = tree.query(lip[..., :2], k=1, distance_upper_bound=CUP_LIP_SEARCH_M)
+    off_plane = np.abs(np.einsum("mki,mi->mk", padded[nearest] - mean[:, None, :], normal))
+    lip_m = np.where((nearest < len(points_bin)).all(axis=1), off_plane.max(axis=1), np.inf)
+    return CupPatch(np.where(count >= 8, rms, np.inf), normal, count, lip_m)
+
+
+def _tangents(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two (M, 3) unit vectors perpendicular to the (M, 3) unit normals and to each other."""
+    helper = np.where(np.abs(normal[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(normal, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return e1, np.cross(normal, e1)
 
 
 def gripper_rotation(theta_rad: float) -> np.ndarray:
@@ -89,9 +126,23 @@ class GripperOpening:
     depth_m: np.ndarray
     """(M,) how far below the contact both fingertips reach."""
     face_angle_rad: np.ndarray
-    """(M,) the larger, over the two sides, of the angle between the part's edge where a
-    finger meets it and the finger's face, seen from above (0: square to the closing line);
-    inf where an edge could not be measured across the finger."""
+    """(M,) the larger, over the two sides, of the angle between the part's outline where a
+    finger presses on it and the finger's face, seen from above (0: square to the closing
+    line; a corner under the finger counts as its steeper side); inf where it could not be
+    measured, or where the grip is shallower than the gripper's least depth (not measured)."""
+    face_tilt_rad: np.ndarray
+    """(M,) the larger, over the two sides, of the slope from vertical of the part's face
+    where a finger presses on it (0: a vertical wall); inf where the part does not reach the
+    finger's level, or where the grip is too shallow (as face_angle_rad)."""
+
+    def holds(self, friction: float) -> np.ndarray:
+        """(M,) True where both contact faces lie within the friction cone of the closing
+        line: the angle between a face's normal and the closing line, from its angle seen from
+        above and its slope, is at most atan(friction)."""
+        measured = np.isfinite(self.face_angle_rad) & np.isfinite(self.face_tilt_rad)
+        angle = np.where(measured, self.face_angle_rad, 0.0)
+        tilt = np.where(measured, self.face_tilt_rad, 0.0)
+        return measured & (np.cos(angle) * np.cos(tilt) >= np.cos(np.arctan(friction)))
 
 
 def gripper_opening(
@@ -107,9 +158,9 @@ def gripper_opening(
     under the whole finger width (the highest point across it, so a part turned against the
     closing line is measured at its widest) first drops `min_depth_m` below the contact's
     height. The fingertips reach down beside the part, stopping GRIPPER_TIP_CLEARANCE_M above
-    the highest surface under either finger's footprint, at most the finger depth. Where each
-    line across the finger's width meets the edge gives the edge's angle to the finger: a
-    finger closing on an edge turned further than the friction cone slides off it.
+    the highest surface under either finger's footprint, at most the finger depth. Where the
+    fingers press (finger_faces) gives the faces' angles: a finger closing on a face turned or
+    sloping beyond the friction cone slides off it.
 
     height: (rows, cols) metres, +inf where unknown; contact_bin: (M, 3); theta_rad: (M,).
     """
@@ -127,7 +178,7 @@ def gripper_opening(
         xy = centres[:, :, None, :] + across[None, None, :, None] * q[:, None, None, :]
         return sample_nearest(height, grid.to_pixel(xy)).max(axis=2)
 
-    edges, angles = [], []
+    edges = []
     for side in (-1.0, 1.0):
         line = contact_bin[:, None, :2] + side * steps[None, :, None] * d[:, None, :]
         xy = line[:, :, None, :] + across[None, None, :, None] * q[:, None, None, :]
@@ -135,7 +186,6 @@ def gripper_opening(
         below = drop.all(axis=2)  # (M, S): nothing across the finger stands up to the top
         first = np.where(below.any(axis=1), below.argmax(axis=1), len(steps) - 1)
         edges.append(steps[first] - r / 2)
-        angles.append(_edge_angle(drop, steps, across))
     minus, plus = edges
     width = np.minimum(minus + plus + 2 * gripper.clearance_m, gripper.max_opening_m)
     centre_xy = contact_bin[:, :2] + ((plus - minus) / 2)[:, None] * d
@@ -151,23 +201,111 @@ def gripper_opening(
         axis=0,
     )  # highest surface under either finger's footprint
     depth = np.clip(top - floor - GRIPPER_TIP_CLEARANCE_M, 0.0, gripper.finger_depth_m)
-    return GripperOpening(
-        np.c_[centre_xy, top - depth], width, depth, np.maximum(angles[0], angles[1])
+    known = np.where(
+        np.isfinite(height), height, np.max(height, initial=0.0, where=np.isfinite(height)) + 1.0
+    )
+    angle, tilt = np.full(len(top), np.inf), np.full(len(top), np.inf)
+    deep = depth >= gripper.min_depth_m  # elsewhere the grasp fails anyway: not measured
+    if deep.any():
+        faces = [
+            finger_faces(
+                known,
+                grid,
+                centre_xy[deep],
+                side * d[deep],
+                width[deep] / 2,
+                (top - depth)[deep],
+                depth[deep],
+            )
+            for side in (-1.0, 1.0)
+        ]
+        angle[deep] = np.maximum(faces[0][0], faces[1][0])
+        tilt[deep] = np.maximum(faces[0][1], faces[1][1])
+    return GripperOpening(np.c_[centre_xy, top - depth], width, depth, angle, tilt)
+
+
+def finger_faces(
+    height: np.ndarray,
+    grid: HeightmapGrid,
+    centre_xy: np.ndarray,
+    outward: np.ndarray,
+    reach_m: np.ndarray,
+    tip_z: np.ndarray,
+    depth_m: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Where one finger presses on the part: (M,) the outline's angle to the finger seen from
+    above and (M,) the face's slope from vertical, both inf where the part does not reach the
+    finger's lower contact level.
+
+    The finger closes from `reach_m` out along the (M, 2) unit `outward` direction from the
+    (M, 2) centres. On seven lines along the closing direction, 2 mm apart across the finger's
+    middle, the heightmap (interpolated, no unknown cells) is read in from the finger: the
+    part's face at each GRIPPER_CONTACT_LEVELS height above the fingertips `tip_z` is where
+    it last stands up to that height. The face's slope is how far the face at the lower level
+    stands out beyond the face at the higher one on the middle line, over their height apart;
+    the outline's angle is the steeper of two straight lines fitted to the lower faces, one
+    each side of the middle line (so a corner under the finger is not averaged square).
+
+    height: (rows, cols) metres, finite; tip_z, depth_m, reach_m: (M,) metres."""
+    step = grid.resolution_m / 4
+    out = np.arange(0.0, float(reach_m.max()) + step, step)  # (S,) from the centre
+    lines = np.arange(-3, 4) * grid.resolution_m  # (A,) across the closing direction
+    across = np.c_[-outward[:, 1], outward[:, 0]]
+    xy = (
+        centre_xy[:, None, None, :]
+        + lines[None, :, None, None] * across[:, None, None, :]
+        + out[None, None, :, None] * outward[:, None, None, :]
+    )  # (M, A, S, 2)
+    profile = sample_bilinear(height, grid.to_pixel(xy))
+    within = out[None, None, :] <= reach_m[:, None, None]
+    low, high = (
+        _face_position(profile, out, within, tip_z + fraction * depth_m)
+        for fraction in GRIPPER_CONTACT_LEVELS
+    )  # (M, A) distance out from the centre, NaN where the part never reaches the level
+    middle = len(lines) // 2
+    rise = (GRIPPER_CONTACT_LEVELS[1] - GRIPPER_CONTACT_LEVELS[0]) * depth_m
+    run = np.clip(low[:, middle] - high[:, middle], 0.0, None)
+    tilt = np.arctan2(run, np.maximum(rise, 1e-9))
+    sides = [
+        _line_angle(lines[part], low[:, part])
+        for part in (slice(None, middle + 1), slice(middle, None))
+    ]
+    angle = np.fmax(*sides)  # NaN only where both sides are
+    reached = np.isfinite(low[:, middle])
+    return (
+        np.where(reached & np.isfinite(angle), angle, np.inf),
+        np.where(reached & np.isfinite(high[:, middle]), tilt, np.inf),
     )
 
 
-def _edge_angle(drop: np.ndarray, steps: np.ndarray, across: np.ndarray) -> np.ndarray:
-    """(M,) angle of the part's edge to the finger from (M, S, A) 'the surface has dropped'
-    along S steps out and A lines across the finger: a least-squares line through the first
-    drop on each line against the line's offset; inf where fewer than three lines find one."""
-    found = drop.any(axis=1).astype(np.float64)  # (M, A) weights: 1 where a line meets the edge
-    edge = steps[np.argmax(drop, axis=1)]  # (M, A)
-    n = np.maximum(found.sum(axis=1, keepdims=True), 1.0)
-    a = across[None, :] - (found * across[None, :]).sum(axis=1, keepdims=True) / n
-    e = edge - (found * edge).sum(axis=1, keepdims=True) / n
-    var = (found * a * a).sum(axis=1)
-    slope = (found * a * e).sum(axis=1) / np.where(var > 0, var, 1.0)
-    return np.where(found.sum(axis=1) >= 3, np.arctan(np.abs(slope)), np.inf)
+def _face_position(
+    profile: np.ndarray, out: np.ndarray, within: np.ndarray, level: np.ndarray
+) -> np.ndarray:
+    """(M, A) how far out along (M, A, S) height profiles sampled at `out` the surface last
+    stands up to the (M,) `level` within the finger's reach, interpolated between samples;
+    NaN where it never does."""
+    up = (profile >= level[:, None, None]) & within
+    n = len(out)
+    last = n - 1 - np.argmax(up[:, :, ::-1], axis=2)  # (M, A) outermost sample standing up
+    beyond = np.minimum(last + 1, n - 1)
+    h_last = np.take_along_axis(profile, last[..., None], axis=2)[..., 0]
+    h_beyond = np.take_along_axis(profile, beyond[..., None], axis=2)[..., 0]
+    fraction = np.clip((h_last - level[:, None]) / np.maximum(h_last - h_beyond, 1e-9), 0.0, 1.0)
+    position = out[last] + np.where(beyond > last, fraction * (out[1] - out[0]), 0.0)
+    return np.where(up.any(axis=2), position, np.nan)
+
+
+def _line_angle(offsets: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """(M,) angle from square of the least-squares line through (M, A) face positions
+    against their lines' offsets across the finger; NaN where fewer than two are known."""
+    known = np.isfinite(positions).astype(np.float64)
+    p = np.nan_to_num(positions)
+    n = np.maximum(known.sum(axis=1, keepdims=True), 1.0)
+    a = offsets[None, :] - (known * offsets[None, :]).sum(axis=1, keepdims=True) / n
+    e = p - (known * p).sum(axis=1, keepdims=True) / n
+    var = (known * a * a).sum(axis=1)
+    slope = (known * a * e).sum(axis=1) / np.where(var > 0, var, 1.0)
+    return np.where(known.sum(axis=1) >= 2, np.arctan(np.abs(slope)), np.nan)
 
 
 def inside_walls(

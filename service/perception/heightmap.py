@@ -81,6 +81,20 @@ def sample_nearest(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return image[v, u]
 
 
+def sample_bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Values of a (rows, cols) image interpolated between its four nearest pixel centres at
+    continuous (..., 2) (u, v), clamped to the image."""
+    rows, cols = image.shape[:2]
+    u = np.clip(uv[..., 0], 0, cols - 1)
+    v = np.clip(uv[..., 1], 0, rows - 1)
+    u0 = np.minimum(np.floor(u).astype(np.int64), cols - 2)
+    v0 = np.minimum(np.floor(v).astype(np.int64), rows - 2)
+    fu, fv = u - u0, v - v0
+    top = image[v0, u0] * (1 - fu) + image[v0, u0 + 1] * fu
+    bottom = image[v0 + 1, u0] * (1 - fu) + image[v0 + 1, u0 + 1] * fu
+    return top * (1 - fv) + bottom * fv
+
+
 def fill_holes(
     height: np.ndarray, color: np.ndarray, passes: int = 2
 ) -> tuple[np.ndarray, np.ndarray]:

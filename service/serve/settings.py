@@ -33,8 +33,10 @@ class ServerSettings(BaseSettings):
     )
     gripper_scorer: ScorerPolicy = Field(
         "baseline",
-        description="as --suction-scorer; baseline by default because the shipped gripper "
-        "network scores below it on top-1 (README, Models)",
+        description="as --suction-scorer; baseline by default: the shipped gripper network "
+        "finds no gripper grasp on one of the two real scenes, where the baseline does, and "
+        "costs about 100 ms a request, for a lead on generated scenes within the intervals "
+        "(docs/picks.md)",
     )
     num_points: int | None = Field(
         None,

@@ -55,15 +55,16 @@ def bin_seed(base_seed: int, parts: str, index: int) -> int:
 
 
 def _ask(client: GraspdClient, scene: Scene, effector: str, folder: Path):
-    """The server's best grasp of `effector` for the rendered scene, or why there is none."""
+    """The server's best grasp of `effector` for the rendered scene, or why there is none: a
+    cause of the pick judge's and the server's error or warnings."""
     write_scene(folder, scene)
     options = DetectOptions(end_effectors=[effector], top_k=1, frames=["world"])
     try:
         response = client.detect(load_request(folder, options))
-    except ClientError:
-        return None, "refused"
+    except ClientError as exc:
+        return None, "refused", f"{exc.kind.value}: {exc.message}"
     grasps = [g for g in response.grasps if g.end_effector == effector]
-    return (grasps[0], "") if grasps else (None, "no_grasp")
+    return (grasps[0], "", "") if grasps else (None, "no_grasp", "; ".join(response.warnings))
 
 
 def clear_bin(
@@ -87,9 +88,11 @@ def clear_bin(
                 remaining, settled, drawn.T_world_bin, drawn.T_world_camera, generator, rng
             )
             scene = Scene(views=[view], bin_size_m=generator.bin_size_m)
-            grasp, why = _ask(client, scene, effector, Path(tmp))
+            grasp, why, detail = _ask(client, scene, effector, Path(tmp))
             if grasp is None:
-                attempts.append({"success": False, "cause": why, "left": len(remaining)})
+                attempts.append(
+                    {"success": False, "cause": why, "detail": detail, "left": len(remaining)}
+                )
                 failures_in_a_row += 1
                 continue
             status = part_status(remaining, settled)

@@ -122,10 +122,11 @@ def markdown(report: dict) -> str:
     """The summary table and the failure causes."""
     lines = [
         f"Server {report['url']}; top-{report['top_k']} grasps per end effector judged by the "
-        "pick judge (rules, then a 10 cm lift in MuJoCo). A refusal counts as a failed pick.",
+        "pick judge (rules, then a 10 cm lift in MuJoCo). A refusal, or an answer without a "
+        "grasp, counts as a failed pick.",
         "",
         "| end effector | split | scorer | scenes | top-1 success [95 % Wilson] | of answered "
-        "| top-5 grasps | any of top 5 | refused | top-1 failures |",
+        "| top-5 grasps | any of top 5 | refused / no grasp | top-1 failures |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for effector, splits in report["results"].items():
@@ -138,7 +139,7 @@ def markdown(report: dict) -> str:
                 f"| {effector} | {EVAL_SPLITS[split]} | {', '.join(s['scorers'])} | "
                 f"{s['scenes']} | {_pc(s['top1_success'])}{interval} | "
                 f"{_pc(s['top1_success_answered'])} | {_pc(s['top5_grasps_success'])} | "
-                f"{_pc(s['top5_any_success'])} | {s['refused'] + s['no_grasp']} | {failures} |"
+                f"{_pc(s['top5_any_success'])} | {s['refused']} / {s['no_grasp']} | {failures} |"
             )
     lines += ["", "Causes: " + "; ".join(f"`{k}`: {v}" for k, v in CAUSES.items()), ""]
     return "\n".join(lines)
