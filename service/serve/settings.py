@@ -35,7 +35,7 @@ class ServerSettings(BaseSettings):
         "baseline",
         description="as --suction-scorer; baseline by default: the shipped gripper network "
         "finds no gripper grasp on one of the two real scenes, where the baseline does, and "
-        "costs about 100 ms a request, for a lead on generated scenes within the intervals "
+        "costs 50-60 ms more a request, for a lead on generated scenes within the intervals "
         "(docs/picks.md)",
     )
     num_points: int | None = Field(
