@@ -89,7 +89,7 @@ def cup_patches(
     values, vectors = np.linalg.eigh(covariance)
     rms = np.sqrt(np.clip(values[:, 0], 0.0, None))
     normal = vectors[:, :, 0] * np.where(vectors[:, 2:3, 0] < 0, -1.0, 1.0)
-    e1, e2 = _tangents(normal)
+    e1, e2 = tangent_frames(normal)
     phi = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
     lip = centres_bin[:, None, :] + radius_m * (
         np.cos(phi)[None, :, None] * e1[:, None, :] + np.sin(phi)[None, :, None] * e2[:, None, :]
@@ -100,7 +100,7 @@ def cup_patches(
     return CupPatch(np.where(count >= 8, rms, np.inf), normal, count, lip_m)
 
 
-def _tangents(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def tangent_frames(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two (M, 3) unit vectors perpendicular to the (M, 3) unit normals and to each other."""
     helper = np.where(np.abs(normal[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
     e1 = np.cross(normal, helper)

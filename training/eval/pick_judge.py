@@ -16,6 +16,7 @@ import numpy as np
 from service.core.config import EndEffectorConfig, SuctionCup, TwoFingerGripper
 from service.core.geometry import invert
 from service.core.scene import SCENE_FILE
+from service.grasping.grasp_geometry import tangent_frames
 from training.sim.lift import LiftConfig, lift
 from training.sim.parts import Part, part_set
 from training.sim.render import BinGeometry, SurfaceProbe, settled_scene_meshes
@@ -110,14 +111,6 @@ class SceneTruth:
         )
 
 
-def _frame(approach: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors perpendicular to `approach` and to each other."""
-    helper = np.array([1.0, 0.0, 0.0]) if abs(approach[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(approach, helper)
-    e1 /= np.linalg.norm(e1)
-    return e1, np.cross(approach, e1)
-
-
 def judge_suction(
     truth: SceneTruth, T_bin_tool: np.ndarray, cup: SuctionCup, rules: JudgeRules
 ) -> Verdict:
@@ -139,7 +132,7 @@ def judge_suction(
     n = normals[0] if normals[0] @ a < 0 else -normals[0]
     if np.arccos(np.clip(-(n @ a), -1.0, 1.0)) > rules.cup_misalignment_rad:
         return Verdict(False, "no_seal", part, "the face is tilted against the approach")
-    e1, e2 = _frame(a)
+    (e1,), (e2,) = tangent_frames(a[None])
     r = cup.diameter_m / 2
     phi = np.linspace(0.0, 2 * np.pi, 8, endpoint=False)
     ring = np.concatenate([r * np.exp(1j * phi), 0.5 * r * np.exp(1j * phi)])  # lip, middle
