@@ -9,12 +9,12 @@ the bundled sample), after one warm-up request. Run:
 from __future__ import annotations
 
 import argparse
-import platform
 import statistics
 from pathlib import Path
 
 from service.client import load_request
 from service.core.scene import sample_scene_dir
+from service.core.version import cpu_model
 from service.grasping.detector import Detector
 from service.serve.settings import ServerSettings
 
@@ -41,7 +41,7 @@ def main() -> None:
     for folder in folders:
         for stage, ms in detector.detect(load_request(folder)).timings_ms.items():
             stages.setdefault(stage, []).append(ms)
-    print(f"{platform.processor() or platform.machine()}; {len(folders)} scenes; scorers {policy}")
+    print(f"{cpu_model()}; {len(folders)} scenes; scorers {policy}")
     for stage, values in stages.items():
         print(f"{stage:>12}: {statistics.median(values):7.1f} ms median")
 

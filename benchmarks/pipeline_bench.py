@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import time
 from pathlib import Path
 
 from service.core.scene import load_scene, sample_scene_dir
+from service.core.version import cpu_model
 from service.perception.pipeline import preprocess
 
 REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata" / "arc-twocam"
@@ -47,10 +47,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     scenes = args.scene or [sample_scene_dir()] + ([REALDATA] if REALDATA.is_dir() else [])
-    print(
-        f"# {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"median of {args.runs} runs, ms"
-    )
+    print(f"# {cpu_model()}, {os.cpu_count()} cores, median of {args.runs} runs, ms")
     for folder in scenes:
         medians = bench(folder, args.runs)
         views = len(load_scene(folder).views)

@@ -1,10 +1,12 @@
 """What code made a result: the package version (the one definition; pyproject.toml reads it
-here), the git commit of a checkout, and a digest of the source files of given packages."""
+here), the git commit of a checkout, a digest of the source files of given packages, and the
+CPU it ran on."""
 
 from __future__ import annotations
 
 import hashlib
 import importlib.util
+import platform
 import subprocess
 from pathlib import Path
 
@@ -51,3 +53,14 @@ def source_digest(*names: str) -> str:
             digest.update(f"{name}:{path.relative_to(root).as_posix()}\n".encode())
             digest.update(path.read_bytes())
     return digest.hexdigest()[:12]
+
+
+def cpu_model() -> str:
+    """The CPU's model name as lscpu shows it (from /proc/cpuinfo), else the architecture:
+    recorded beside every timing, since machines differ from session to session."""
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.exists():
+        for line in cpuinfo.read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine()

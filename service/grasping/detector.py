@@ -78,7 +78,7 @@ CANDIDATES = 2000
 CANDIDATE_BATCH = 64
 """Candidates whose cup patches or gripper openings are measured at a time, best first, until
 top_k grasps are kept: most answers need only the first batches (a cup patch costs about
-0.02 ms, a gripper opening about 0.1 ms)."""
+0.02 ms, a gripper opening 0.15-0.2 ms, measured on 2000 candidates with the machine loaded)."""
 
 
 @dataclass(frozen=True)

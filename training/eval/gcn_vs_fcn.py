@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import numpy as np
 from PIL import Image
 
 from service.core.geometry import project, transform_points
+from service.core.version import cpu_model
 from service.grasping.inference import AffordanceModel
 from service.grasping.model_card import ModelCard, load_card, pipeline_for
 from service.perception.pipeline import PreprocessResult, preprocess
@@ -69,7 +69,7 @@ def run_benchmark(args: BenchmarkConfig) -> Path:
     """Train the FCNs that are missing, score every method, write the report; its path."""
     end_effectors = dataset_end_effectors(args.data)
     by_split = folders_by_split(args.data)
-    results: dict = {"hardware": platform.processor() or platform.machine(), "methods": {}}
+    results: dict = {"hardware": cpu_model(), "methods": {}}
     for effector, steps in zip(("suction", "gripper"), args.fcn_steps, strict=True):
         methods = results["methods"].setdefault(effector, {})
         run_dir = args.fcn / f"{effector}-r{args.fcn_depth}"

@@ -6,7 +6,6 @@ GCN uses (training.eval.precision.Precision) on pixels instead of points."""
 from __future__ import annotations
 
 import json
-import platform
 import time
 from pathlib import Path
 from typing import Literal
@@ -16,6 +15,7 @@ import torch
 from pydantic import BaseModel, ConfigDict, Field
 from torch.nn import functional as F
 
+from service.core.version import cpu_model
 from service.grasping.gripper_angles import GRIPPER_ANGLES
 from training.data.annotation_tools import BAD, GOOD
 from training.eval.precision import Precision, mean_std
@@ -106,8 +106,7 @@ def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
         "parameters": parameters(model),
         "losses": losses,
         "wall_time_s": time.perf_counter() - start,
-        "hardware": f"{platform.processor() or platform.machine()}, "
-        f"{torch.get_num_threads()} torch threads",
+        "hardware": f"{cpu_model()}, {torch.get_num_threads()} torch threads",
     }
     (out / "summary.json").write_text(json.dumps(summary))
     return summary

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import csv
 import json
-import platform
 import time
 from pathlib import Path
 
@@ -16,7 +15,7 @@ import torch
 
 from service.core.config import PipelineConfig
 from service.core.geometry import rotation_z
-from service.core.version import code_version
+from service.core.version import code_version, cpu_model
 from service.grasping.gripper_angles import GRIPPER_ANGLES
 from service.grasping.inference import (
     GRIPPER_FEATURES,
@@ -161,15 +160,7 @@ def train(data: Path, out: Path, config: TrainConfig, workers: int = 1) -> dict:
 
 def hardware() -> str:
     """The machine training runs on, as a model card states it."""
-    cpu = platform.processor() or platform.machine()
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.exists():
-        names = [
-            ln.split(":", 1)[1].strip()
-            for ln in cpuinfo.read_text().splitlines()
-            if ln.startswith("model name")
-        ]
-        cpu = names[0] if names else cpu
+    cpu = cpu_model()
     device = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no accelerator"
     return f"{cpu}, {torch.get_num_threads()} torch threads, {device}, torch {torch.__version__}"
 
