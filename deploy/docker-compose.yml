@@ -12,7 +12,8 @@ services:
       GRASPD_MODELS: /models
       GRASPD_DEVICE: cuda
       GRASPD_WORKERS: "2"
-      GRASPD_API_KEY: ${GRASPD_API_KEY:-}
+      # Required: the key cells send (compose refuses to start without it; graspd refuses an empty one).
+      GRASPD_API_KEY: ${GRASPD_API_KEY:?set GRASPD_API_KEY to the key the cells send}
     ports:
       - "8080:8080"
       - "50051:50051"

@@ -60,7 +60,9 @@ def _start_servers(**settings):
     from service.serve.servers import Servers
     from service.serve.settings import ServerSettings
 
-    servers = Servers(ServerSettings(host="127.0.0.1", http_port=0, grpc_port=0, **settings))
+    servers = Servers(
+        ServerSettings(**{"host": "127.0.0.1", "http_port": 0, "grpc_port": 0, **settings})
+    )
     servers.start()
     return servers
 

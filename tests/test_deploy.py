@@ -31,6 +31,9 @@ def test_compose_file_names_what_a_gpu_box_needs():
     assert service["environment"]["GRASPD_MODELS"] in mounts
     assert (ROOT / "deploy" / mounts["/models"]).resolve() == ROOT / "models"
     assert service["environment"]["GRASPD_DEVICE"] == "cuda"
+    assert service["environment"]["GRASPD_API_KEY"].startswith("${GRASPD_API_KEY:?"), (
+        "compose must refuse to start without a key rather than serve without one"
+    )
 
 
 def test_dockerfile_installs_like_the_readme_and_serves():

@@ -109,6 +109,14 @@ def test_sigterm_finishes_the_request_in_flight(serve_process, realdata):
         assert time.monotonic() < deadline, "the request never started"
         time.sleep(0.01)
     process.send_signal(signal.SIGTERM)
+    refused_by = time.monotonic() + 5  # the ports close at once: new connections are refused
+    while True:
+        try:
+            httpx.get(f"http://127.0.0.1:{http}/healthz", timeout=1)
+        except (httpx.ConnectError, httpx.ReadError, httpx.RemoteProtocolError):
+            break  # refused, or reset in the moment the port closes
+        assert time.monotonic() < refused_by, "new connections still accepted after SIGTERM"
+        time.sleep(0.02)
     sender.join(60)
     assert process.wait(60) == 0
     assert replies[0].status_code == 200, replies[0].text

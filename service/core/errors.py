@@ -43,14 +43,15 @@ class ErrorKind(StrEnum):
         "INVALID_ARGUMENT",
         EXIT_REFUSED,
         "undecodable images, colour and depth of different sizes, wrong depth dtype, absurd "
-        "intrinsics, scene.json fields missing, an image not uploaded, a pickled .npy",
+        "intrinsics, NaN or Infinity, scene.json fields missing or mistyped, JSON nested too "
+        "deeply, an image not uploaded, a pickled .npy or one whose header lies",
     )
     INVALID_REQUEST = (
         "invalid_request",
         422,
         "INVALID_ARGUMENT",
         EXIT_REFUSED,
-        "malformed JSON or multipart, unknown or mistyped fields, options out of range",
+        "malformed JSON, multipart or protobuf, unknown or mistyped fields, options out of range",
     )
     BIN_NOT_FOUND = (
         "bin_not_found",
@@ -71,21 +72,24 @@ class ErrorKind(StrEnum):
         413,
         "RESOURCE_EXHAUSTED",
         EXIT_FAILED,
-        "a request body over the server's limit",
+        "a request body over the server's limit, or views with more pixels together than a "
+        "request may have",
     )
     BUSY = (
         "busy",
         503,
         "RESOURCE_EXHAUSTED",
         EXIT_FAILED,
-        "every worker running and the queue full; or the server starting or stopping",
+        "every worker running and the queue full, the server's pixel budget taken, the work "
+        "queued ahead longer than the request's deadline, every gRPC stream taken; or the "
+        "server starting or stopping",
     )
     DEADLINE_EXCEEDED = (
         "deadline_exceeded",
         504,
         "DEADLINE_EXCEEDED",
         EXIT_FAILED,
-        "past the request's deadline",
+        "past the request's deadline, or nearer than a detection takes",
     )
     UNAUTHENTICATED = (
         "unauthenticated",
@@ -124,6 +128,16 @@ def grpc_failure_kind(code_name: str, details: str, sent: str | None) -> ErrorKi
     return next((k for k in ErrorKind if k.grpc_code == code_name), ErrorKind.INTERNAL)
 
 
+SHOWN_VALUE_CHARS = 80
+"""Longest value an error message quotes: enough to recognise it, never a whole body."""
+
+
+def _shorten(value) -> str:
+    if isinstance(value, (str, bytes)) and len(value) > SHOWN_VALUE_CHARS:
+        return f"{value[:SHOWN_VALUE_CHARS]!r}... ({len(value)} long)"
+    return repr(value)
+
+
 def describe_validation_error(exc: ValidationError) -> str:
     """One line naming each invalid field (`views[0].intrinsics.fx`), what was wrong and,
     for scalars, the value given."""
@@ -132,9 +146,20 @@ def describe_validation_error(exc: ValidationError) -> str:
         loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err["loc"]).lstrip(".")
         msg = err["msg"].removeprefix("Value error, ")
         got = err.get("input")
-        shown = "" if isinstance(got, (dict, list)) or got is None else f" (got {got!r})"
+        shown = "" if isinstance(got, (dict, list)) or got is None else f" (got {_shorten(got)})"
         problems.append(f"{loc or '(top level)'}: {msg}{shown}")
     return "; ".join(problems)
+
+
+def load_json(raw: bytes | str, where: str, error: type[GraspdError]):
+    """JSON text parsed; `error` naming `where` when it is not JSON or is nested too deeply
+    for the parser (a 10 000-deep array is a client's mistake, not a fault of the server)."""
+    try:
+        return json.loads(raw)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise error(f"{where}: not valid JSON ({exc})") from exc
+    except RecursionError:
+        raise error(f"{where}: JSON nested too deeply to be a scene or options") from None
 
 
 def parse_json_model(
@@ -143,10 +168,7 @@ def parse_json_model(
     """`model` validated from JSON text (or an already parsed object); `error` (a GraspdError)
     naming `where`, the field and the problem."""
     if not isinstance(raw, dict):
-        try:
-            raw = json.loads(raw)
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise error(f"{where}: not valid JSON ({exc})") from exc
+        raw = load_json(raw, where, error)
     if not isinstance(raw, dict):
         raise error(f"{where}: expected a JSON object, got {type(raw).__name__}")
     try:

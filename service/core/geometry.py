@@ -76,6 +76,7 @@ def is_rigid(T: np.ndarray, tol: float = 1e-3) -> bool:
     R = T[:3, :3]
     return (
         np.allclose(T[3], [0.0, 0.0, 0.0, 1.0], atol=tol)
+        and np.abs(R).max() <= 1.0 + tol  # a rotation's entries are; and R.T @ R cannot overflow
         and np.allclose(R.T @ R, np.eye(3), atol=tol)
         and np.linalg.det(R) > 0
     )

@@ -31,6 +31,12 @@ MAX_PIXELS = 4096 * 3072
 highly compressible PNG must not decode into gigabytes."""
 
 
+MAX_TRANSLATION_M = 1e4
+"""Farthest a camera or a bin may be from the world origin: a cell is metres across, and far
+beyond this float64 points lose the millimetres (a rim histogram over 1e30 m would be
+exabytes)."""
+
+
 class Intrinsics(BaseModel):
     """Pinhole intrinsics in pixels."""
 
@@ -57,6 +63,11 @@ def check_rigid(value: list[list[float]] | None) -> list[list[float]] | None:
         raise ValueError(
             "expected a rigid transform: finite, orthonormal right-handed rotation, "
             "last row [0, 0, 0, 1]"
+        )
+    if np.abs(T[:3, 3]).max() > MAX_TRANSLATION_M:
+        raise ValueError(
+            f"translation {T[:3, 3].tolist()} m is beyond {MAX_TRANSLATION_M:g} m: a cell is "
+            "metres across (were millimetres given?)"
         )
     return value
 
@@ -199,6 +210,7 @@ def decode_color(data: bytes, where: str) -> np.ndarray:
 def decode_depth(data: bytes, where: str, depth_unit_m: float | None) -> np.ndarray:
     """16-bit PNG (x depth_unit_m) or .npy float metres, (H, W) or (H, W, 1) -> (H, W) float32 m."""
     if where.lower().endswith(".npy"):
+        _check_npy_header(data, where)
         try:
             array = np.load(io.BytesIO(data), allow_pickle=False)
         except (ValueError, OSError, EOFError) as exc:
@@ -219,6 +231,41 @@ def decode_depth(data: bytes, where: str, depth_unit_m: float | None) -> np.ndar
     if depth_unit_m is None:
         raise SceneError(f"{SCENE_FILE}: depth_unit_m is required for the 16-bit PNG {where}")
     return np.asarray(image, dtype=np.uint16).astype(np.float32) * np.float32(depth_unit_m)
+
+
+def npy_shape(data: bytes, where: str) -> tuple[tuple[int, ...], np.dtype]:
+    """The shape and dtype an .npy file's header declares, read without loading the array."""
+    buffer = io.BytesIO(data)
+    try:
+        version = np.lib.format.read_magic(buffer)
+        read = (
+            np.lib.format.read_array_header_1_0
+            if version == (1, 0)
+            else np.lib.format.read_array_header_2_0
+        )
+        shape, _fortran, dtype = read(buffer)
+    except (ValueError, OSError, EOFError, SyntaxError) as exc:
+        raise SceneError(f"{where}: not a readable .npy array ({exc})") from exc
+    return shape, dtype
+
+
+def _check_npy_header(data: bytes, where: str) -> None:
+    """Refuse an .npy whose header claims more pixels than an image may have, or more bytes
+    than it carries, before numpy allocates what the header says."""
+    shape, dtype = npy_shape(data, where)
+    pixels = int(np.prod(shape[:2], dtype=np.int64)) if len(shape) >= 2 else 0
+    if pixels > MAX_PIXELS:
+        raise SceneError(
+            f"{where}: shape {shape} is over the {MAX_PIXELS} pixels an image may have"
+        )
+    if dtype.hasobject:
+        return  # np.load refuses it with allow_pickle=False and says so
+    needed = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    if needed > len(data):
+        raise SceneError(
+            f"{where}: the header declares {shape} {dtype} ({needed} bytes) but the file has "
+            f"{len(data)} bytes"
+        )
 
 
 def _open_image(data: bytes, where: str) -> Image.Image:
@@ -285,6 +332,47 @@ def build_scene(
         source=source,
         extra=extra or {},
     )
+
+
+def declared_pixels(spec: SceneSpec, read_file: Callable[[str], bytes], source: str) -> int:
+    """Pixels of all the views together, from their images' headers alone (a PNG's, a JPEG's
+    or an .npy's), so that a request's cost is known, and an image that is not one or a
+    colour image not the size of its depth image is refused, before anything is decoded."""
+    total = 0
+    for i, v in enumerate(spec.views):
+        colour = _header_size(_read(read_file, v.color, source), f"{source}/{v.color}")
+        depth = _header_size(_read(read_file, v.depth, source), f"{source}/{v.depth}")
+        if colour != depth:
+            raise SceneError(
+                f"{source}: views[{i}]: colour {v.color} is {colour[0]}x{colour[1]} but depth "
+                f"{v.depth} is {depth[0]}x{depth[1]}; they must be pixel-aligned"
+            )
+        total += depth[0] * depth[1]
+    return total
+
+
+def _header_size(data: bytes, where: str) -> tuple[int, int]:
+    """(width, height) an image file's header declares, within the pixels an image may have."""
+    if where.lower().endswith(".npy"):
+        shape, dtype = npy_shape(data, where)
+        if dtype.hasobject:
+            raise SceneError(
+                f"{where}: an array of Python objects, which would need unpickling: refused "
+                "(allow_pickle is never on); expected float32 metres"
+            )
+        if len(shape) not in (2, 3):
+            raise SceneError(f"{where}: expected shape HxW or HxWx1, got {shape}")
+        width, height = int(shape[1]), int(shape[0])
+    else:
+        try:
+            width, height = Image.open(io.BytesIO(data)).size
+        except (OSError, ValueError, Image.DecompressionBombError) as exc:
+            raise SceneError(f"{where}: not a decodable image ({exc})") from exc
+    if width * height > MAX_PIXELS:
+        raise SceneError(
+            f"{where}: {width}x{height} is over the {MAX_PIXELS} pixels an image may have"
+        )
+    return width, height
 
 
 def _read(read_file: Callable[[str], bytes], name: str, source: str) -> bytes:

@@ -45,14 +45,22 @@ from service.core.config import (
     SuctionCup,
     TwoFingerGripper,
 )
-from service.core.errors import DeadlineExceededError, RequestError, SceneError
+from service.core.deadline import Checkpoint, until
+from service.core.errors import RequestError, SceneError
 from service.core.geometry import (
     invert,
     make_transform,
     quaternion_xyzw,
     rotation_from_quaternion,
 )
-from service.core.scene import SCENE_FILE, Scene, build_scene, parse_scene_spec
+from service.core.scene import (
+    SCENE_FILE,
+    Scene,
+    SceneSpec,
+    build_scene,
+    declared_pixels,
+    parse_scene_spec,
+)
 from service.grasping.baseline import gripper_scores_on, pile_top_weight, suction_scores
 from service.grasping.drawing import draw_grasps
 from service.grasping.grasp_geometry import (
@@ -167,23 +175,23 @@ class Detector:
                 f"options.camera_view: {view_index}, but the scene has {len(scene.views)} view(s)"
             )
         timings["decode"] = _ms(t)
-        _check(deadline)
+        checkpoint = until(deadline)
+        checkpoint("preprocess")
 
-        result = preprocess(scene, self.pipeline)
+        result = preprocess(scene, self.pipeline, checkpoint)
         timings.update({k: v for k, v in result.timings_ms.items() if k != "total"})
-        _check(deadline)
 
         candidates: list[GraspPose] = []
         for effector in dict.fromkeys(wanted):
+            checkpoint(f"{effector} scoring")
             t = time.perf_counter()
             poses = (
-                self._suction(result, effectors.suction, workspace, top_k, spacing)
+                self._suction(result, effectors.suction, workspace, top_k, spacing, checkpoint)
                 if effector == "suction"
-                else self._gripper(result, effectors.gripper, workspace, top_k, spacing)
+                else self._gripper(result, effectors.gripper, workspace, top_k, spacing, checkpoint)
             )
             candidates += poses
             timings[effector] = _ms(t)
-            _check(deadline)
         candidates.sort(key=lambda g: -g.score)
 
         view = scene.views[view_index]
@@ -227,6 +235,7 @@ class Detector:
         workspace: Workspace | None,
         top_k: int,
         spacing: float,
+        checkpoint: Checkpoint,
     ) -> list[GraspPose]:
         i = result.sample
         points, normals = result.points_bin[i], result.normals_bin[i]
@@ -244,6 +253,7 @@ class Detector:
         tree = cKDTree(result.points_bin[:, :2])
         rotations, clear, kept = [], np.zeros(0, dtype=bool), []
         for batch in _batches(len(order)):  # best first, until top_k are kept
+            checkpoint("suction candidates")
             patch = cup_patches(result.points_bin, contact[batch], cup.diameter_m / 2, tree=tree)
             fitted = np.isfinite(patch.rms_m)[:, None]
             R = suction_rotations(np.where(fitted, patch.normal, normals[order[batch]]))
@@ -273,6 +283,7 @@ class Detector:
         workspace: Workspace | None,
         top_k: int,
         spacing: float,
+        checkpoint: Checkpoint,
     ) -> list[GraspPose]:
         i = result.sample
         points = result.points_bin[i]
@@ -296,6 +307,7 @@ class Detector:
         centre, width = np.zeros((0, 3)), np.zeros(0)
         clear, kept = np.zeros(0, dtype=bool), []
         for batch in _batches(len(flat)):  # best first, until top_k are kept
+            checkpoint("gripper candidates")
             opening = gripper_opening(height, grid, contact[batch], theta[batch], gripper)
             ok = gripper_clear_of_walls(
                 opening.centre_bin, theta[batch], opening.width_m, result.bin_size_m, gripper
@@ -329,14 +341,20 @@ def _batches(count: int):
         yield slice(start, start + CANDIDATE_BATCH)
 
 
-def scene_from_request(request: DetectRequest, cell: Cell | None = None) -> Scene:
-    """The request's scene, completed from its cell's profile, with the options' bin size and
-    pose in place of scene.json's; without a pose, the profile's prior (and its mesh)."""
+def scene_spec(request: DetectRequest, cell: Cell | None = None) -> SceneSpec:
+    """The request's scene.json validated, completed from its cell's profile, with the options'
+    bin size and pose in place of scene.json's; SceneError when an image it names is missing."""
     raw = dict(request.scene or {}) if cell is None else cell.profile.scene_json(request.scene)
     options = request.options
     if options.bin_size is not None:
         given = {k: v for k, v in options.bin_size.model_dump().items() if v is not None}
-        raw["bin"] = {**(raw.get("bin") or {}), **given}
+        in_scene = raw.get("bin") or {}
+        if not isinstance(in_scene, dict):
+            raise SceneError(
+                f"scene ({SCENE_FILE}): bin: expected an object (length_m, width_m, height_m, "
+                f"kind), got {type(in_scene).__name__}"
+            )
+        raw["bin"] = {**in_scene, **given}
     if options.bin_pose is not None:
         raw["bin_pose"] = pose_matrix(options.bin_pose).tolist()
     spec = parse_scene_spec(raw, f"scene ({SCENE_FILE})")
@@ -348,6 +366,19 @@ def scene_from_request(request: DetectRequest, cell: Cell | None = None) -> Scen
             f"images: {', '.join(sorted(set(missing)))} named in the scene but not uploaded "
             f"(uploaded: {', '.join(sorted(request.images)) or 'none'})"
         )
+    return spec
+
+
+def request_pixels(request: DetectRequest, cell: Cell | None = None) -> int:
+    """Pixels of all the request's views together, read from the image headers (nothing is
+    decoded): what its detection's memory grows with."""
+    return declared_pixels(scene_spec(request, cell), lambda name: request.images[name], "images")
+
+
+def scene_from_request(request: DetectRequest, cell: Cell | None = None) -> Scene:
+    """The request's scene (scene_spec), its images decoded; without a pose, the cell
+    profile's prior (and its mesh)."""
+    spec = scene_spec(request, cell)
     scene = build_scene(spec, lambda name: request.images[name], "images")
     if cell is not None and scene.T_world_bin is None:
         scene = replace(scene, pose_prior=cell.profile.prior(), bin_mesh=cell.mesh)
@@ -407,11 +438,6 @@ def _bin_info(result: PreprocessResult) -> BinInfo:
         confidence=None if fit is None else round(fit.confidence, 4),
         suspect=fit is not None and fit.suspect,
     )
-
-
-def _check(deadline: float | None) -> None:
-    if deadline is not None and time.monotonic() > deadline:
-        raise DeadlineExceededError("the request's deadline passed during detection")
 
 
 def _ms(since: float) -> float:

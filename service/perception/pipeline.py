@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from service.core.config import LocalizationConfig, PipelineConfig, PreprocessConfig
+from service.core.deadline import Checkpoint, no_deadline
 from service.core.errors import BinNotFoundError
 from service.core.geometry import invert, transform_points
 from service.core.scene import Scene, View
@@ -74,9 +75,15 @@ def depth_to_points(view: View, max_range_m: float) -> tuple[np.ndarray, np.ndar
     return transform_points(view.T_world_camera, points_camera), colors
 
 
-def fuse_views(views: list[View], max_range_m: float) -> WorldCloud:
-    """Depth -> world points for every view, concatenated (views are calibrated)."""
-    parts = [depth_to_points(view, max_range_m) for view in views]
+def fuse_views(
+    views: list[View], max_range_m: float, checkpoint: Checkpoint = no_deadline
+) -> WorldCloud:
+    """Depth -> world points for every view, concatenated (views are calibrated);
+    `checkpoint` is passed before each view."""
+    parts = []
+    for view in views:
+        checkpoint("points")
+        parts.append(depth_to_points(view, max_range_m))
     return WorldCloud(
         points=np.concatenate([p for p, _ in parts]),
         colors=np.concatenate([c for _, c in parts]),
@@ -135,7 +142,12 @@ class PreprocessResult:
     warnings: list[str] = field(default_factory=list)
 
 
-def localize_container(world: WorldCloud, scene: Scene, config: LocalizationConfig) -> BinFit:
+def localize_container(
+    world: WorldCloud,
+    scene: Scene,
+    config: LocalizationConfig,
+    checkpoint: Checkpoint = no_deadline,
+) -> BinFit:
     """The scene's container localized, as its kind says: a surface's support plane (under the
     given or commissioned pose, if any), a mesh container, a tray (levelled on its floor) or a
     bin, near the cell's prior when the scene has one."""
@@ -145,42 +157,62 @@ def localize_container(world: WorldCloud, scene: Scene, config: LocalizationConf
         return localize_surface(world.points, scene.views, scene.bin_size_m, T_near, config)
     if scene.bin_mesh is not None:
         return localize_mesh(
-            world.points, world.view_ids, scene.views, scene.bin_mesh, config, scene.pose_prior
+            world.points,
+            world.view_ids,
+            scene.views,
+            scene.bin_mesh,
+            config,
+            scene.pose_prior,
+            checkpoint,
         )
     if scene.container == "tray":
         config = tray_config(config)
     return localize_bin(
-        world.points, world.view_ids, scene.views, scene.bin_size_m, config, scene.pose_prior
+        world.points,
+        world.view_ids,
+        scene.views,
+        scene.bin_size_m,
+        config,
+        scene.pose_prior,
+        checkpoint,
     )
 
 
 class _Stopwatch:
-    def __init__(self) -> None:
+    """Milliseconds per stage; the checkpoint is passed before each stage starts."""
+
+    def __init__(self, checkpoint: Checkpoint) -> None:
         self.ms: dict[str, float] = {}
+        self.checkpoint = checkpoint
 
     @contextmanager
     def stage(self, name: str):
+        self.checkpoint(name)
         start = time.perf_counter()
         yield
         self.ms[name] = (time.perf_counter() - start) * 1000.0
 
 
-def preprocess(scene: Scene, config: PipelineConfig | None = None) -> PreprocessResult:
-    """Run every stage on a scene; raises BinNotFoundError when the bin cannot be localized."""
+def preprocess(
+    scene: Scene, config: PipelineConfig | None = None, checkpoint: Checkpoint = no_deadline
+) -> PreprocessResult:
+    """Run every stage on a scene; raises BinNotFoundError when the bin cannot be localized,
+    and whatever `checkpoint` raises (a request past its deadline) between stages and
+    localization hypotheses."""
     config = config or PipelineConfig()
     steps = config.preprocess
-    clock = _Stopwatch()
+    clock = _Stopwatch(checkpoint)
     start = time.perf_counter()
     counts: dict[str, int] = {}
     warnings: list[str] = []
 
     with clock.stage("points"):
-        world = fuse_views(scene.views, steps.max_range_m)
+        world = fuse_views(scene.views, steps.max_range_m, checkpoint)
     counts["points"] = len(world.points)
 
     with clock.stage("localize"):
         if scene.T_world_bin is None or scene.container == "surface":
-            fit = localize_container(world, scene, config.localization)
+            fit = localize_container(world, scene, config.localization, checkpoint)
             T_world_bin, size = fit.T_world_bin, fit.size_m
             warnings += fit.warnings
         else:

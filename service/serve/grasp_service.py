@@ -10,14 +10,24 @@ import time
 from concurrent.futures import Future
 
 from service.api.schemas import DetectOptions, DetectRequest, DetectResponse
-from service.core.errors import BIN_FIT_SUSPECT, ErrorKind, GraspdError
-from service.grasping.detector import Detector
+from service.core.errors import (
+    BIN_FIT_SUSPECT,
+    BusyError,
+    ErrorKind,
+    GraspdError,
+    PayloadTooLargeError,
+)
+from service.grasping.detector import Detector, request_pixels
 from service.serve.cells import CellRegistry
-from service.serve.job_queue import JobQueue
+from service.serve.job_queue import JobQueue, Place
 from service.serve.metrics import Metrics
 from service.serve.settings import ServerSettings
 
 log = logging.getLogger("graspd.server")
+
+CLIENT_DISCONNECTED = "client_disconnected"
+"""Outcome of a request whose client went away before sending all of it: not the server's
+fault, and not an error kind (no answer reaches anyone)."""
 
 
 class GraspService:
@@ -35,7 +45,7 @@ class GraspService:
             device=settings.device,
         )
         self.cells = CellRegistry(settings.cells)
-        self.queue = JobQueue(settings.workers, settings.queue)
+        self.queue = JobQueue(settings.workers, settings.queue, settings.pixels_in_flight)
 
     def authorized(self, key: str | None) -> bool:
         """True when no key is configured or `key` is it."""
@@ -49,11 +59,34 @@ class GraspService:
         limit = self.settings.request_timeout_s
         return time.monotonic() + (limit if timeout_s is None else min(timeout_s, limit))
 
-    def submit(self, request: DetectRequest, deadline: float) -> Future:
-        """Queue a detection; raises UnknownCellError for a cell it has no profile for and
-        BusyError when the queue is full, both at once."""
+    def refuse_if_busy(self) -> None:
+        """BusyError when the server is starting, stopping or full: a glance, before anything
+        of the request is read."""
+        if not self.ready.is_set():
+            raise BusyError("the server is starting or stopping; retry shortly")
+        if self.queue.full:
+            raise BusyError(self.queue.busy_message())
+
+    def reserve(self) -> Place:
+        """A place in the queue, taken before the request's body is read; BusyError at once
+        when the server is starting, stopping or full."""
+        self.refuse_if_busy()
+        return self.queue.reserve()
+
+    def submit(self, place: Place, request: DetectRequest, deadline: float) -> Future:
+        """Queue a detection in its reserved place. Refused at once: UnknownCellError for a
+        cell it has no profile for, SceneError for a scene it cannot read,
+        PayloadTooLargeError when its views have more pixels than a request may, BusyError
+        when they would overrun the server's pixel budget."""
         cell = self.cells.get(request.cell) if request.cell else None
-        future = self.queue.submit(self.detector.detect, request, cell, deadline=deadline)
+        pixels = request_pixels(request, cell)
+        limit = self.settings.max_request_pixels
+        if pixels > limit:
+            raise PayloadTooLargeError(
+                f"the scene's views have {pixels / 1e6:.1f} megapixels together, over the "
+                f"{limit / 1e6:.1f} a request may have (--max-request-megapixels)"
+            )
+        future = place.submit(self.detector.detect, request, cell, deadline=deadline, pixels=pixels)
         self.metrics.in_flight.set(self.queue.in_flight)
         future.add_done_callback(lambda _: self.metrics.in_flight.set(self.queue.in_flight))
         return future
@@ -66,8 +99,10 @@ class GraspService:
         response: DetectResponse | None = None,
         error: GraspdError | None = None,
         cell: str = "",
+        outcome: str | None = None,
     ) -> None:
-        """Metrics and one log line per request."""
+        """Metrics and one log line per request: the response, the error, or an `outcome`
+        that is neither (CLIENT_DISCONNECTED); none of them is an internal error."""
         seconds = time.perf_counter() - started
         if response is not None:
             self.metrics.ok(interface, seconds, response.timings_ms)
@@ -96,7 +131,7 @@ class GraspService:
                     },
                 )
         else:
-            kind = (error.kind if error is not None else ErrorKind.INTERNAL).value
+            kind = outcome or (error.kind if error is not None else ErrorKind.INTERNAL).value
             self.metrics.error(interface, kind)
             log.info(
                 "detect",

@@ -3,16 +3,21 @@
 
 from __future__ import annotations
 
-import json
-
 from fastapi import Request
 from pydantic import ValidationError
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
 
 from service.api.headers import TIMEOUT_HEADER
 from service.api.schemas import DetectOptions, DetectRequest
-from service.core.errors import GraspdError, RequestError, SceneError, describe_validation_error
+from service.core.errors import (
+    GraspdError,
+    RequestError,
+    SceneError,
+    describe_validation_error,
+    load_json,
+)
 
 
 def timeout_s(request: Request) -> float | None:
@@ -52,7 +57,7 @@ async def read_multipart(request: Request, limit: int) -> DetectRequest:
     scene.json (or the cell's profile) names it."""
     try:
         form = await request.form(max_files=64, max_fields=64, max_part_size=limit)
-    except GraspdError:
+    except (GraspdError, ClientDisconnect):
         raise
     except StarletteHTTPException as exc:
         raise RequestError(f"multipart body: {exc.detail}") from exc
@@ -73,10 +78,13 @@ async def read_multipart(request: Request, limit: int) -> DetectRequest:
         raise RequestError(
             "multipart body: no part named 'scene' (the scene.json file) and no 'cell'"
         )
-    try:
-        scene = None if scene_raw is None else json.loads(scene_raw)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise SceneError(f"part 'scene' (scene.json): not valid JSON ({exc})") from exc
+    scene = (
+        None if scene_raw is None else load_json(scene_raw, "part 'scene' (scene.json)", SceneError)
+    )
+    if scene is not None and not isinstance(scene, dict):
+        raise SceneError(
+            f"part 'scene' (scene.json): expected a JSON object, got {type(scene).__name__}"
+        )
     options_raw = fields.pop("options", None)
     if options_raw is None and "options" in parts:
         options_raw = parts.pop("options").decode(errors="replace")

@@ -19,6 +19,7 @@ from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse, Response
 from pydantic import BaseModel, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
 
 from service.api.headers import API_KEY_HEADER
 from service.api.schemas import (
@@ -40,10 +41,15 @@ from service.core.errors import (
 from service.core.scene import SceneSpec
 from service.grasping.model_card import ModelCard
 from service.serve.cells import CellEntry
-from service.serve.grasp_service import GraspService
+from service.serve.grasp_service import CLIENT_DISCONNECTED, GraspService
 from service.serve.http_requests import read_request, timeout_s
 
 log = logging.getLogger("graspd.api")
+
+DETECT_PATH = "/v1/detect"
+"""The detect route, which the admission middleware guards before any routing."""
+CLIENT_CLOSED_REQUEST = 499
+"""Status of a request whose client left before its body was read (nobody receives it)."""
 
 
 class Health(BaseModel):
@@ -64,10 +70,15 @@ class Cells(BaseModel):
     cells: list[CellEntry]
 
 
+RETRY_AFTER_S = 1
+"""What a busy answer's Retry-After header tells the client to wait: about one detection."""
+
+
 def error_response(kind: ErrorKind, message: str) -> JSONResponse:
-    """The body and status of an error of `kind`."""
+    """The body and status of an error of `kind` (busy: with Retry-After)."""
     body = ErrorResponse(error=Error(kind=kind, message=message))
-    return JSONResponse(body.model_dump(mode="json"), status_code=kind.http_status)
+    headers = {"Retry-After": str(RETRY_AFTER_S)} if kind is ErrorKind.BUSY else None
+    return JSONResponse(body.model_dump(mode="json"), status_code=kind.http_status, headers=headers)
 
 
 ERROR_RESPONSES = {
@@ -179,7 +190,7 @@ async def cells(service: Service) -> Cells:
 
 
 @detection.post(
-    "/v1/detect",
+    DETECT_PATH,
     response_model=DetectResponse,
     response_model_exclude_none=True,
     openapi_extra={"requestBody": DETECT_BODY},
@@ -192,16 +203,16 @@ async def detect(request: Request, service: Service) -> Response:
     `request_id` and `cell`, and one file part per image, named as scene.json names it. A
     request naming its `cell` may leave the scene out and send only the images its profile
     names. Header
-    X-Timeout-Ms: how long the caller waits (capped by the server's timeout)."""
+    X-Timeout-Ms: how long the caller waits (capped by the server's timeout). A full server
+    answers 503 before reading the body."""
     started = time.perf_counter()
     request_id = cell = ""
     try:
-        if not service.ready.is_set():
-            raise BusyError("the server is starting or stopping; retry shortly")
-        detect_request = await read_request(request, service.settings.max_request_bytes)
-        request_id, cell = detect_request.request_id, detect_request.cell
         deadline = service.deadline(timeout_s(request))
-        future = service.submit(detect_request, deadline)
+        with service.reserve() as place:  # busy is decided before the body is read
+            detect_request = await read_request(request, service.settings.max_request_bytes)
+            request_id, cell = detect_request.request_id, detect_request.cell
+            future = service.submit(place, detect_request, deadline)
         try:
             response = await asyncio.wait_for(
                 asyncio.wrap_future(future), timeout=max(deadline - time.monotonic(), 0.0)
@@ -211,6 +222,9 @@ async def detect(request: Request, service: Service) -> Response:
     except GraspdError as exc:
         service.record("http", request_id, started, error=exc, cell=cell)
         raise
+    except ClientDisconnect:
+        service.record("http", request_id, started, cell=cell, outcome=CLIENT_DISCONNECTED)
+        return Response(status_code=CLIENT_CLOSED_REQUEST)
     except Exception:
         log.exception("internal error", extra={"request_id": request_id})
         service.record("http", request_id, started, cell=cell)
@@ -219,15 +233,23 @@ async def detect(request: Request, service: Service) -> Response:
     return Response(response.model_dump_json(exclude_none=True), media_type="application/json")
 
 
-class _BodyLimit:
-    """ASGI middleware: a body over `limit` bytes (declared or streamed) is refused with 413."""
+class _Admission:
+    """ASGI middleware, before any routing: a detect request finding the server full or not
+    ready is answered 503 without its body being read (a storm of retries costs little), and a
+    body over `limit` bytes (declared or streamed) is refused with 413."""
 
-    def __init__(self, app, limit: int) -> None:
-        self.app, self.limit = app, limit
+    def __init__(self, app, limit: int, service: GraspService) -> None:
+        self.app, self.limit, self.service = app, limit, service
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
+        if scope["method"] == "POST" and scope["path"] == DETECT_PATH:
+            try:
+                self.service.refuse_if_busy()
+            except BusyError as exc:
+                self.service.record("http", "", time.perf_counter(), error=exc)
+                return await error_response(exc.kind, str(exc))(scope, receive, send)
         headers = dict(scope.get("headers") or [])
         declared = headers.get(b"content-length")
         too_large = f"request body over the limit of {self.limit} bytes (--max-request-mb)"
@@ -260,7 +282,7 @@ def create_app(service: GraspService) -> FastAPI:
         "suction and two-finger grasps out. Units: metres and radians; quaternions (x, y, z, w).",
     )
     app.state.service = service
-    app.add_middleware(_BodyLimit, limit=service.settings.max_request_bytes)
+    app.add_middleware(_Admission, limit=service.settings.max_request_bytes, service=service)
     app.include_router(health)
     app.include_router(detection)
 

@@ -1,6 +1,7 @@
 """The bounded work queue both interfaces submit detections to: a fixed number of worker
-threads and a fixed number of waiting places; when all are taken a request is refused at once
-(busy) rather than piling up, and one that waited past its deadline is not started."""
+threads and waiting places, and a budget of image pixels admitted at once. A place is taken
+before a request's body is read, so a full server answers busy at once; a request that would
+overrun the pixel budget is refused; one that waited past its deadline is not started."""
 
 from __future__ import annotations
 
@@ -16,43 +17,106 @@ T = TypeVar("T")
 
 
 class JobQueue:
-    """`workers` detections run at once, `capacity` more wait."""
+    """`workers` detections run at once, `capacity` more wait, and the requests admitted
+    (running or waiting) carry at most `max_pixels` image pixels together."""
 
-    def __init__(self, workers: int, capacity: int) -> None:
-        self.workers, self.capacity = workers, capacity
+    def __init__(self, workers: int, capacity: int, max_pixels: int) -> None:
+        self.workers, self.capacity, self.max_pixels = workers, capacity, max_pixels
         self._executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="detect")
-        self._places = threading.BoundedSemaphore(workers + capacity)
         self._lock = threading.Lock()
+        self._free = workers + capacity
         self.in_flight = 0
+        self.pixels = 0
 
-    def submit(self, fn: Callable[..., T], *args, deadline: float | None = None) -> Future:
-        """Run fn(*args, deadline=deadline) on a worker; BusyError when no place is free."""
-        if not self._places.acquire(blocking=False):
-            raise BusyError(
-                f"all {self.workers} workers are busy and {self.capacity} requests are "
-                "waiting; retry shortly"
-            )
+    @property
+    def full(self) -> bool:
+        """No place is free now (a glance: reserve() is what decides)."""
+        return self._free == 0
+
+    def busy_message(self) -> str:
+        return (
+            f"all {self.workers} workers are busy and {self.capacity} requests are waiting; "
+            "retry shortly"
+        )
+
+    def reserve(self) -> Place:
+        """A place in the queue, or BusyError at once when none is free."""
         with self._lock:
+            if self._free == 0:
+                raise BusyError(self.busy_message())
+            self._free -= 1
+        return Place(self)
+
+    def _give_back(self) -> None:
+        with self._lock:
+            self._free += 1
+
+    def _admit(self, pixels: int) -> None:
+        with self._lock:
+            if self.pixels and self.pixels + pixels > self.max_pixels:
+                raise BusyError(
+                    f"{self.pixels / 1e6:.1f} megapixels are being processed or waiting and "
+                    f"this request brings {pixels / 1e6:.1f}, over the server's "
+                    f"{self.max_pixels / 1e6:.1f} (--megapixels-in-flight); retry shortly"
+                )
+            self.pixels += pixels
             self.in_flight += 1
 
-        def run() -> T:
-            if deadline is not None and time.monotonic() > deadline:
-                raise DeadlineExceededError("the request's deadline passed while it was queued")
-            return fn(*args, deadline=deadline)
+    def _run(self, fn: Callable[..., T], args, deadline: float | None) -> T:
+        if deadline is not None and time.monotonic() > deadline:
+            raise DeadlineExceededError("the request's deadline passed while it was queued")
+        return fn(*args, deadline=deadline)
 
-        try:
-            future = self._executor.submit(run)
-        except RuntimeError:
-            self._release(None)
-            raise BusyError("the server is shutting down") from None
-        future.add_done_callback(self._release)
-        return future
-
-    def _release(self, _future: Future | None) -> None:
+    def _finish(self, pixels: int) -> None:
         with self._lock:
             self.in_flight -= 1
-        self._places.release()
+            self.pixels -= pixels
 
     def shutdown(self) -> None:
         """Finish what was submitted, accept nothing more."""
         self._executor.shutdown(wait=True)
+
+
+class Place:
+    """A reserved place in a JobQueue: submit one job with it, or release it."""
+
+    def __init__(self, queue: JobQueue) -> None:
+        self.queue, self._held = queue, True
+
+    def submit(
+        self, fn: Callable[..., T], *args, deadline: float | None = None, pixels: int = 0
+    ) -> Future:
+        """Run fn(*args, deadline=deadline) on a worker; BusyError (and the place released) when
+        the request's `pixels` would overrun the budget."""
+        queue = self.queue
+        try:
+            queue._admit(pixels)
+        except BusyError:
+            self.release()
+            raise
+        try:
+            future = queue._executor.submit(queue._run, fn, args, deadline)
+        except RuntimeError:
+            queue._finish(pixels)
+            self.release()
+            raise BusyError("the server is shutting down") from None
+        self._held = False
+
+        def done(_future: Future) -> None:
+            queue._finish(pixels)
+            queue._give_back()
+
+        future.add_done_callback(done)
+        return future
+
+    def release(self) -> None:
+        """Give the place back (the request was refused before it was submitted)."""
+        if self._held:
+            self._held = False
+            self.queue._give_back()
+
+    def __enter__(self) -> Place:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()

@@ -26,7 +26,8 @@ class JsonFormatter(logging.Formatter):
 
 
 def configure(level: str = "info") -> None:
-    """JSON lines on stderr for graspd's loggers and uvicorn's."""
+    """JSON lines on stderr for graspd's loggers, uvicorn's and Python's warnings (numpy's
+    RuntimeWarnings would otherwise print raw lines among the JSON ones)."""
     handler = logging.StreamHandler()
     handler.setFormatter(JsonFormatter())
     root = logging.getLogger()
@@ -35,3 +36,4 @@ def configure(level: str = "info") -> None:
     for name in ("uvicorn", "uvicorn.error", "uvicorn.access"):
         logging.getLogger(name).handlers[:] = []
         logging.getLogger(name).propagate = True
+    logging.captureWarnings(True)

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import ipaddress
 import logging
 import threading
 import time
@@ -54,6 +55,11 @@ class Servers:
             time.sleep(0.02)
         self.service.warm_up()
         mark_serving(self.grpc)
+        if self.settings.api_key is None and not _loopback(self.settings.host):
+            log.warning(
+                "no API key: anyone who reaches this machine may ask for grasps",
+                extra={"host": self.settings.host, "hint": "--api-key or GRASPD_API_KEY"},
+            )
         log.info(
             "serving",
             extra={
@@ -74,3 +80,13 @@ class Servers:
         grpc_done.wait(self.settings.grace_s + 5)
         self.service.queue.shutdown()
         log.info("stopped")
+
+
+def _loopback(host: str) -> bool:
+    """True for an address only this machine reaches (no key needed there)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False

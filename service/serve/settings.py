@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Literal
 
@@ -9,6 +10,15 @@ from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from service.core.config import DEFAULT_NUM_POINTS, ScorerPolicy
+
+PEAK_BYTES_PER_PIXEL = 135
+"""Peak memory a detection grows by per pixel of its views (decoded images, point clouds,
+normals): 130-134 measured on 2048x1536 and 4096x3072 views (benchmarks/load.py --memory)."""
+MEMORY_SHARE_FOR_IMAGES = 0.5
+"""Share of the memory the requests admitted at once may use: the rest is the models, the
+bodies waiting in the queue and the machine's other work."""
+CGROUP_MEMORY_LIMIT = Path("/sys/fs/cgroup/memory.max")
+"""A container's memory limit (cgroup v2; "max" where there is none)."""
 
 
 class ServerSettings(BaseSettings):
@@ -48,9 +58,28 @@ class ServerSettings(BaseSettings):
     api_key: str | None = Field(None, description="required in X-API-Key / x-api-key when set")
     workers: int = Field(2, ge=1, le=64, description="detections running at once")
     queue: int = Field(16, ge=0, le=10000, description="requests waiting beyond the workers")
+    max_streams: int = Field(
+        32, ge=1, le=10000, description="gRPC DetectStreams open at once (one per PLC gateway)"
+    )
+    stream_idle_s: float = Field(
+        300.0, gt=0, description="a gRPC stream that sends nothing this long is cancelled"
+    )
     threads: int = Field(0, ge=0, le=256, description="onnxruntime threads per session (0: all)")
     device: Literal["auto", "cpu", "cuda"] = Field("auto", description="onnxruntime device")
     max_request_mb: float = Field(32.0, gt=0, description="largest request body accepted")
+    max_request_megapixels: float | None = Field(
+        None,
+        gt=0,
+        description="most pixels a request's views may have together, read from the image "
+        "headers before decoding (default: --megapixels-in-flight / --workers)",
+    )
+    megapixels_in_flight: float | None = Field(
+        None,
+        gt=0,
+        description="most pixels of all requests running or waiting together (default: "
+        f"{MEMORY_SHARE_FOR_IMAGES:g} of the memory of the machine or container, at "
+        f"{PEAK_BYTES_PER_PIXEL} bytes a pixel)",
+    )
     request_timeout_s: float = Field(
         10.0, gt=0, description="deadline of a request that brings none"
     )
@@ -65,9 +94,39 @@ class ServerSettings(BaseSettings):
 
     @field_validator("api_key")
     @classmethod
-    def _empty_key_is_none(cls, key: str | None) -> str | None:
-        return key or None
+    def _key_not_empty(cls, key: str | None) -> str | None:
+        if key is not None and not key.strip():
+            raise ValueError(
+                "empty: give the key clients must send, or leave --api-key (GRASPD_API_KEY) "
+                "out to serve without one"
+            )
+        return key
 
     @property
     def max_request_bytes(self) -> int:
         return int(self.max_request_mb * 1024 * 1024)
+
+    @property
+    def pixels_in_flight(self) -> int:
+        """The server's pixel budget: as set, or derived from the memory there is."""
+        if self.megapixels_in_flight is not None:
+            return int(self.megapixels_in_flight * 1e6)
+        return int(MEMORY_SHARE_FOR_IMAGES * memory_bytes() / PEAK_BYTES_PER_PIXEL)
+
+    @property
+    def max_request_pixels(self) -> int:
+        """A request's pixel budget: as set (never over the server's), or the server's shared
+        by the workers."""
+        if self.max_request_megapixels is not None:
+            return min(int(self.max_request_megapixels * 1e6), self.pixels_in_flight)
+        return self.pixels_in_flight // self.workers
+
+
+def memory_bytes() -> int:
+    """The memory this process may use: the machine's, or its container's limit if lower."""
+    total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    try:
+        limit = CGROUP_MEMORY_LIMIT.read_text().strip()
+    except OSError:
+        return total
+    return min(total, int(limit)) if limit.isdigit() else total

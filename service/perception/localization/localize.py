@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from service.core.config import SQUARE_BIN_M, LocalizationConfig, RimSearchConfig
+from service.core.deadline import Checkpoint, no_deadline
 from service.core.errors import BIN_FIT_SUSPECT, BinNotFoundError
 from service.core.geometry import along, make_transform
 from service.core.scene import PosePrior, View
@@ -106,6 +107,7 @@ def localize_bin(
     size_hint: SizeHint,
     config: LocalizationConfig | None = None,
     prior: PosePrior | None = None,
+    checkpoint: Checkpoint = no_deadline,
 ) -> BinFit:
     """Find `T_world_bin` in a fused cloud; parts of `size_hint` left None are measured.
 
@@ -114,7 +116,7 @@ def localize_bin(
     comes back `suspect`, with the reason in its warnings. With a cell's `prior` (and the
     whole size known), the fit starts from the commissioned pose and the full search runs only
     when that fit is unsure; either way only a placement within the prior's window is an
-    answer.
+    answer. `checkpoint` is passed between the search's steps and before each hypothesis.
     """
     config = config or LocalizationConfig()
     search = config.search
@@ -133,30 +135,38 @@ def localize_bin(
             f"{config.coarse_voxel_m * 100:g} cm "
             "resolution; the depth images show almost nothing"
         )
+    checkpoint("localize")
     normals = nearby_normals(
         coarse.points, search.normal_radius_m, search.normal_neighbors, centres[coarse.view_ids]
     )
     up = up_direction(normals, views, search)
     axes = wall_axes(normals, up, search)
+    checkpoint("localize")
     openings, larger = _openings(coarse.points, up, axes, size_hint, config)
 
-    fits = [
-        _fit_hypothesis(
-            points_world,
-            view_ids,
-            views,
-            opening,
-            up,
-            size_hint,
-            coarse.points,
-            swap,
-            shift,
-            config,
-        )
+    hypotheses = [
+        (opening, swap, shift)
         for opening in openings
         for swap in _orientations(opening, size_hint, search)
         for shift in _shifts(opening, up, size_hint, swap, search)
     ]
+    fits = []
+    for opening, swap, shift in hypotheses:
+        checkpoint("localize")
+        fits.append(
+            _fit_hypothesis(
+                points_world,
+                view_ids,
+                views,
+                opening,
+                up,
+                size_hint,
+                coarse.points,
+                swap,
+                shift,
+                config,
+            )
+        )
     if prior is not None:
         fits = [f for f in fits if within_window(f.T_world_bin, prior, f.size)]
         if not fits:

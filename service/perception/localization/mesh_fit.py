@@ -10,6 +10,7 @@ import open3d as o3d
 
 from service.core.bin_mesh import BinMesh
 from service.core.config import LocalizationConfig
+from service.core.deadline import Checkpoint, no_deadline
 from service.core.errors import BinNotFoundError
 from service.core.geometry import invert, make_transform, rotation_z, transform_points
 from service.core.scene import PosePrior, View
@@ -39,10 +40,12 @@ def localize_mesh(
     mesh: BinMesh,
     config: LocalizationConfig | None = None,
     prior: PosePrior | None = None,
+    checkpoint: Checkpoint = no_deadline,
 ) -> BinFit:
     """Find `T_world_bin` of a mesh container in a fused cloud (points_world (N, 3) metres,
     view_ids (N,) into `views`); only a placement within a cell's `prior` window is an
-    answer. Raises BinNotFoundError when nothing fits well enough."""
+    answer. Raises BinNotFoundError when nothing fits well enough; `checkpoint` is passed
+    before each hypothesis is refined."""
     config = config or LocalizationConfig()
     stricter = max(config.suspect_confidence, config.mesh.suspect_confidence)
     config = config.model_copy(update={"suspect_confidence": stricter})
@@ -53,11 +56,13 @@ def localize_mesh(
         sure = near.confidence >= config.suspect_confidence and not near.doubts
         if sure and within_window(near.T_world_bin, prior, size):
             return answer(near, near.doubts, views, config)
-    fits = [
-        _refine(points_world, view_ids, views, model, T_first @ turn, size, config, False)
-        for T_first in _register(points_world, view_ids, views, mesh, size, config, prior)
-        for turn in QUARTER_TURNS
-    ]
+    fits = []
+    for T_first in _register(points_world, view_ids, views, mesh, size, config, prior):
+        for turn in QUARTER_TURNS:
+            checkpoint("localize")
+            fits.append(
+                _refine(points_world, view_ids, views, model, T_first @ turn, size, config, False)
+            )
     fit = max(fits, key=lambda f: f.confidence)
     if prior is not None and not within_window(fit.T_world_bin, prior, size):
         raise BinNotFoundError(
