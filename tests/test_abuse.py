@@ -380,7 +380,9 @@ def _load_benchmark():
 @pytest.mark.parametrize("interface", ["http", "grpc"])
 def test_the_load_benchmark_bounded(start_servers, interface):
     """benchmarks/load.py's rows, short: 8 clients and a 20 % share of bad requests on a server
-    with few places and a short deadline; no answer late, none wrong, some served."""
+    with few places and a short deadline; no answer late, none wrong, some served, some
+    refused as busy. The clients wait the Retry-After a busy answer asks for (retrying at once,
+    they starve a server that shares its process with the tests)."""
     load = _load_benchmark()
     servers = start_servers(workers=1, queue=2)
     row = load.run_level(
@@ -392,6 +394,7 @@ def test_the_load_benchmark_bounded(start_servers, interface):
         bad_share=0.2,
         deadline_s=3.0,
         processes=2,  # the clients' Python out of the server's process, as in the benchmark
+        pause_when_busy_s=load.RETRY_AFTER_S,
     ).summary()
     assert row["late"] == 0 and row["wrong"] == 0, row
     assert row["goodput_per_s"] > 0 and row["busy_share"] > 0, row

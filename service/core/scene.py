@@ -250,16 +250,10 @@ def npy_shape(data: bytes, where: str) -> tuple[tuple[int, ...], np.dtype]:
 
 
 def _check_npy_header(data: bytes, where: str) -> None:
-    """Refuse an .npy whose header claims more pixels than an image may have, or more bytes
-    than it carries, before numpy allocates what the header says."""
+    """Refuse an .npy whose header claims what an image may not be (_header_size) or more
+    bytes than it carries, before numpy allocates what the header says."""
+    _header_size(data, where)
     shape, dtype = npy_shape(data, where)
-    pixels = int(np.prod(shape[:2], dtype=np.int64)) if len(shape) >= 2 else 0
-    if pixels > MAX_PIXELS:
-        raise SceneError(
-            f"{where}: shape {shape} is over the {MAX_PIXELS} pixels an image may have"
-        )
-    if dtype.hasobject:
-        return  # np.load refuses it with allow_pickle=False and says so
     needed = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
     if needed > len(data):
         raise SceneError(

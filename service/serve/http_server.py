@@ -50,6 +50,8 @@ DETECT_PATH = "/v1/detect"
 """The detect route, which the admission middleware guards before any routing."""
 CLIENT_CLOSED_REQUEST = 499
 """Status of a request whose client left before its body was read (nobody receives it)."""
+RETRY_AFTER_S = 1
+"""What a busy answer's Retry-After header tells the client to wait: about one detection."""
 
 
 class Health(BaseModel):
@@ -68,10 +70,6 @@ class Cells(BaseModel):
 
     folder: str = Field(description="the --cells folder; empty when none was given")
     cells: list[CellEntry]
-
-
-RETRY_AFTER_S = 1
-"""What a busy answer's Retry-After header tells the client to wait: about one detection."""
 
 
 def error_response(kind: ErrorKind, message: str) -> JSONResponse:
