@@ -247,7 +247,7 @@ def test_npy_depth_cases(scene_dir):
         scene_dir, "depth.npy", npy(np.zeros((120, 160, 3), np.float32))
     )
     pickled = npy(np.array([{"evil": 1}], dtype=object), allow_pickle=True)
-    assert "not a readable .npy" in image_case(scene_dir, "depth.npy", pickled)
+    assert "would need unpickling: refused" in image_case(scene_dir, "depth.npy", pickled)
     assert "not a readable .npy" in image_case(scene_dir, "depth.npy", b"\x93NUMPY garbage")
 
 

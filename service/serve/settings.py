@@ -13,7 +13,8 @@ from service.core.config import DEFAULT_NUM_POINTS, ScorerPolicy
 
 PEAK_BYTES_PER_PIXEL = 135
 """Peak memory a detection grows by per pixel of its views (decoded images, point clouds,
-normals): 130-134 measured on 2048x1536 and 4096x3072 views (benchmarks/load.py --memory)."""
+normals): 130 and 134 measured on one 4096x3072 and one 2048x1536 view; 130 for two
+4096x3072 requests at once (benchmarks/load.py --memory 26)."""
 MEMORY_SHARE_FOR_IMAGES = 0.5
 """Share of the memory the requests admitted at once may use: the rest is the models, the
 bodies waiting in the queue and the machine's other work."""
