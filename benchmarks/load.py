@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import os
 import random
 import sys
 import threading
@@ -43,10 +44,12 @@ from service.api.proto_convert import to_proto
 from service.api.schemas import DetectOptions, DetectRequest
 from service.client import load_request
 from service.core.scene import sample_scene_dir
+from service.core.version import cpu_model
 from service.serve.http_server import RETRY_AFTER_S
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from service_bench import Server
+from model_speed import matmul_peak  # the calibration model_speed prints
+from service_bench import Server, status_mib  # the same server process
 
 LATE_MARGIN_S = 0.1
 """An answer may arrive this long after its deadline (the issue's bound), no later."""
@@ -282,13 +285,6 @@ def _table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _peak_rss_mib(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) / 1024
-    raise RuntimeError("no VmHWM")
-
-
 def _large_request(pixels: int) -> DetectRequest:
     """The sample scene upscaled to 4096x3072 views (nearest neighbour, intrinsics scaled), as
     many views as fit in `pixels`."""
@@ -325,7 +321,7 @@ def measure_memory(serve_flags: list[str], megapixels_in_flight: float, workers:
         "--request-timeout-s", "300",
     ]  # fmt: skip
     with Server(flags) as server:
-        idle = _peak_rss_mib(server.process.pid)
+        idle = status_mib(server.process.pid, "VmHWM")
         request = _large_request(int(megapixels_in_flight * 1e6) // workers)
         body = request.model_dump_json().encode()
         views = len(request.scene["views"])
@@ -346,7 +342,7 @@ def measure_memory(serve_flags: list[str], megapixels_in_flight: float, workers:
             t.start()
         for t in threads:
             t.join()
-        peak = _peak_rss_mib(server.process.pid)
+        peak = status_mib(server.process.pid, "VmHWM")
     bytes_per_pixel = 135  # service.serve.settings.PEAK_BYTES_PER_PIXEL, the bound's rate
     bound = idle + megapixels_in_flight * 1e6 * bytes_per_pixel / 2**20
     return {
@@ -422,15 +418,22 @@ def main() -> int:
     parser.add_argument("serve_flags", nargs="*", help="passed to graspd serve (after --)")
     args = parser.parse_args()
 
+    calibration = {"cpu": cpu_model(), "matmul_gflops": round(matmul_peak(), 1)}
     if args.memory is not None:
-        print(json.dumps(measure_memory(args.serve_flags, args.memory, 2), indent=1))
+        result = measure_memory(args.serve_flags, args.memory, 2)
+        print(json.dumps({**calibration, **result}, indent=1))
         return 0
     if args.cancel is not None:
-        print(json.dumps(measure_cancel(args.serve_flags, args.cancel, 3.0), indent=1))
+        result = measure_cancel(args.serve_flags, args.cancel, 3.0)
+        print(json.dumps({**calibration, **result}, indent=1))
         return 0
     rows = []
     with Server(args.serve_flags) as server:
         grpc_target = server.grpc.removeprefix("grpc://")
+        print(
+            f"{calibration['cpu']}, {os.cpu_count()} cores; float32 matmul "
+            f"{calibration['matmul_gflops']:.0f} GFLOP/s (this run's calibration)"
+        )
         print(
             f"server: {' '.join(args.serve_flags) or 'defaults'}; {args.seconds:g} s a row; "
             f"clients {'wait' if args.honour_retry_after else 'do not wait'} after a busy answer"

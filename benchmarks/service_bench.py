@@ -33,11 +33,12 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _rss_mib(pid: int) -> float:
+def status_mib(pid: int, field: str = "VmRSS") -> float:
+    """A memory field of /proc/PID/status in MiB (VmRSS: resident now; VmHWM: its peak)."""
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
+        if line.startswith(f"{field}:"):
             return int(line.split()[1]) / 1024
-    raise RuntimeError("no VmRSS")
+    raise RuntimeError(f"no {field} in /proc/{pid}/status")
 
 
 def _percentile(values: list[float], p: float) -> float:
@@ -96,7 +97,7 @@ def main() -> int:
             for mark in (50, args.memory_requests):
                 list(pool.map(lambda _: client.detect(request), range(mark - sent)))
                 sent = mark
-                rss[mark] = _rss_mib(server.process.pid)
+                rss[mark] = status_mib(server.process.pid)
         print(
             f"\nresident memory of a fresh server (2 clients, both end effectors): {rss[50]:.0f} "
             f"MiB after 50 requests, {rss[args.memory_requests]:.0f} MiB after "

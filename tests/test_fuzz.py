@@ -87,10 +87,7 @@ def _delete(value, path):
     parent = value
     for key in path[:-1]:
         parent = parent[key]
-    if isinstance(parent, dict):
-        parent.pop(path[-1])
-    else:
-        parent.pop(path[-1])
+    parent.pop(path[-1])  # a dict's key or a list's index
     return value
 
 

@@ -250,10 +250,9 @@ def npy_shape(data: bytes, where: str) -> tuple[tuple[int, ...], np.dtype]:
 
 
 def _check_npy_header(data: bytes, where: str) -> None:
-    """Refuse an .npy whose header claims what an image may not be (_header_size) or more
+    """Refuse an .npy whose header claims what an image may not be (_npy_header) or more
     bytes than it carries, before numpy allocates what the header says."""
-    _header_size(data, where)
-    shape, dtype = npy_shape(data, where)
+    shape, dtype = _npy_header(data, where)
     needed = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
     if needed > len(data):
         raise SceneError(
@@ -265,11 +264,7 @@ def _check_npy_header(data: bytes, where: str) -> None:
 def _open_image(data: bytes, where: str) -> Image.Image:
     try:
         image = Image.open(io.BytesIO(data))
-        if image.width * image.height > MAX_PIXELS:
-            raise SceneError(
-                f"{where}: {image.width}x{image.height} is over the {MAX_PIXELS} pixels an "
-                "image may have"
-            )
+        _check_pixels(image.width, image.height, where)
         image.load()
     except UnidentifiedImageError as exc:
         raise SceneError(f"{where}: not a decodable image (unknown or corrupt format)") from exc
@@ -348,25 +343,36 @@ def declared_pixels(spec: SceneSpec, read_file: Callable[[str], bytes], source: 
 def _header_size(data: bytes, where: str) -> tuple[int, int]:
     """(width, height) an image file's header declares, within the pixels an image may have."""
     if where.lower().endswith(".npy"):
-        shape, dtype = npy_shape(data, where)
-        if dtype.hasobject:
-            raise SceneError(
-                f"{where}: an array of Python objects, which would need unpickling: refused "
-                "(allow_pickle is never on); expected float32 metres"
-            )
-        if len(shape) not in (2, 3):
-            raise SceneError(f"{where}: expected shape HxW or HxWx1, got {shape}")
-        width, height = int(shape[1]), int(shape[0])
-    else:
-        try:
-            width, height = Image.open(io.BytesIO(data)).size
-        except (OSError, ValueError, Image.DecompressionBombError) as exc:
-            raise SceneError(f"{where}: not a decodable image ({exc})") from exc
+        shape, _dtype = _npy_header(data, where)
+        return int(shape[1]), int(shape[0])
+    try:
+        width, height = Image.open(io.BytesIO(data)).size
+    except (OSError, ValueError, Image.DecompressionBombError) as exc:
+        raise SceneError(f"{where}: not a decodable image ({exc})") from exc
+    _check_pixels(width, height, where)
+    return width, height
+
+
+def _npy_header(data: bytes, where: str) -> tuple[tuple[int, ...], np.dtype]:
+    """An .npy header's shape and dtype, refused when it is not an image's: objects (which
+    would need unpickling), a shape not HxW or HxWx1, more pixels than an image may have."""
+    shape, dtype = npy_shape(data, where)
+    if dtype.hasobject:
+        raise SceneError(
+            f"{where}: an array of Python objects, which would need unpickling: refused "
+            "(allow_pickle is never on); expected float32 metres"
+        )
+    if len(shape) not in (2, 3):
+        raise SceneError(f"{where}: expected shape HxW or HxWx1, got {shape}")
+    _check_pixels(int(shape[1]), int(shape[0]), where)
+    return shape, dtype
+
+
+def _check_pixels(width: int, height: int, where: str) -> None:
     if width * height > MAX_PIXELS:
         raise SceneError(
             f"{where}: {width}x{height} is over the {MAX_PIXELS} pixels an image may have"
         )
-    return width, height
 
 
 def _read(read_file: Callable[[str], bytes], name: str, source: str) -> bytes:

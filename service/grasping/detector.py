@@ -176,8 +176,6 @@ class Detector:
             )
         timings["decode"] = _ms(t)
         checkpoint = until(deadline)
-        checkpoint("preprocess")
-
         result = preprocess(scene, self.pipeline, checkpoint)
         timings.update({k: v for k, v in result.timings_ms.items() if k != "total"})
 
@@ -228,6 +226,16 @@ class Detector:
             picture_png=picture,
         )
 
+    def _network_scores(self, effector: str, result: PreprocessResult) -> np.ndarray:
+        """The network's (M,) or (16, M) scores on the sampled points, weighted towards the
+        top of the pile as the baselines are."""
+        i = result.sample
+        points = result.points_bin[i]
+        scores = self.models[effector].network.scores(
+            points, result.colors[i], result.normals_bin[i]
+        )
+        return scores * pile_top_weight(points[:, 2], float(points[:, 2].max()))
+
     def _suction(
         self,
         result: PreprocessResult,
@@ -240,8 +248,7 @@ class Detector:
         i = result.sample
         points, normals = result.points_bin[i], result.normals_bin[i]
         if "suction" in self.models:
-            scores = self.models["suction"].network.scores(points, result.colors[i], normals)
-            scores = scores * pile_top_weight(points[:, 2], float(points[:, 2].max()))
+            scores = self._network_scores("suction", result)
         elif "suction" in self.random:
             scores = np.random.default_rng(RANDOM_CONTROL_SEED).random(len(points))
         else:
@@ -289,10 +296,7 @@ class Detector:
         points = result.points_bin[i]
         grid, height = occupancy_heightmap(result.points_bin, result.bin_size_m)
         if "gripper" in self.models:
-            scores = self.models["gripper"].network.scores(
-                points, result.colors[i], result.normals_bin[i]
-            )
-            scores = scores * pile_top_weight(points[:, 2], float(points[:, 2].max()))
+            scores = self._network_scores("gripper", result)
         elif "gripper" in self.random:
             rng = np.random.default_rng(RANDOM_CONTROL_SEED)
             scores = rng.random((GRIPPER_ANGLES, len(points)))
