@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
@@ -275,9 +276,29 @@ def test_pixels_in_flight_are_bounded(sample):
         place.submit(lambda deadline: None, pixels=300_000).result(10)
 
 
-def test_busy_is_decided_before_the_body_is_read(sample, start_servers):
-    servers = start_servers(workers=1, queue=0, warmup=False)
-    body = sample.model_dump_json().encode()
+def test_a_request_waits_for_a_place_in_the_queue():
+    queue = JobQueue(workers=1, capacity=0, max_pixels=10**6)
+    first = queue.reserve()
+    started = time.monotonic()
+    with pytest.raises(BusyError, match="busy"):
+        queue.reserve(wait_s=0.2)
+    assert time.monotonic() - started >= 0.2
+    got = []
+    waiter = threading.Thread(target=lambda: got.append(queue.reserve(wait_s=30)))
+    waiter.start()
+    while queue.waiting == 0:
+        time.sleep(0.001)
+    with pytest.raises(BusyError):  # as many wait as the queue has places: one
+        queue.reserve(wait_s=30)
+    first.release()
+    waiter.join(5)
+    assert len(got) == 1 and queue.waiting == 0
+    got[0].release()
+    queue.reserve().release()
+
+
+def detection_running(servers, body: bytes) -> threading.Thread:
+    """A thread whose request is running on the server's worker once this returns."""
     holder = threading.Thread(target=http_detect, args=(servers, body))
     holder.start()
     deadline = time.monotonic() + 10
@@ -287,6 +308,13 @@ def test_busy_is_decided_before_the_body_is_read(sample, start_servers):
     ):
         assert time.monotonic() < deadline
         time.sleep(0.005)
+    return holder
+
+
+def test_busy_is_decided_before_the_body_is_read(sample, start_servers):
+    servers = start_servers(workers=1, queue=0, warmup=False, busy_wait_s=0.0)
+    body = sample.model_dump_json().encode()
+    holder = detection_running(servers, body)
     with socket.create_connection(("127.0.0.1", servers.http_port), timeout=10) as sock:
         sock.sendall(
             b"POST /v1/detect HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
@@ -299,6 +327,30 @@ def test_busy_is_decided_before_the_body_is_read(sample, start_servers):
     answer = answer.decode()
     assert answer.startswith("HTTP/1.1 503"), answer
     assert '"kind":"busy"' in answer
+
+
+def test_a_full_server_holds_a_request_for_a_place(sample, start_servers):
+    """Every place taken: one request waits for a place (--busy-wait-s) and is served, one more
+    is refused at once (as many wait as the queue has places); a wait is cut short by the
+    request's own deadline, with a 503, not a 504."""
+    servers = start_servers(workers=1, queue=0, warmup=False, busy_wait_s=60.0)
+    body = sample.model_dump_json().encode()
+    barrier = threading.Barrier(3)
+
+    def one(_):
+        barrier.wait()
+        return http_detect(servers, body).status_code
+
+    with ThreadPoolExecutor(3) as pool:
+        assert sorted(pool.map(one, range(3))) == [200, 200, 503]
+
+    holder = detection_running(servers, body)
+    started = time.monotonic()
+    reply = http_detect(servers, body, headers={"X-Timeout-Ms": "200"})
+    waited_s = time.monotonic() - started
+    holder.join(60)
+    assert_http(reply, 503, "busy", "retry")
+    assert 0.1 < waited_s < 5, waited_s
 
 
 # --- deadlines stop the work ---------------------------------------------------------------------

@@ -80,16 +80,16 @@ class ErrorKind(StrEnum):
         503,
         "RESOURCE_EXHAUSTED",
         EXIT_FAILED,
-        "every worker running and the queue full, the server's pixel budget taken, the work "
-        "queued ahead longer than the request's deadline, every gRPC stream taken; or the "
-        "server starting or stopping",
+        "every worker running and the queue full (after a short wait for a place), the "
+        "server's pixel budget taken, every gRPC stream taken; or the server starting or "
+        "stopping",
     )
     DEADLINE_EXCEEDED = (
         "deadline_exceeded",
         504,
         "DEADLINE_EXCEEDED",
         EXIT_FAILED,
-        "past the request's deadline, or nearer than a detection takes",
+        "past the request's deadline (the work stops at its next checkpoint)",
     )
     UNAUTHENTICATED = (
         "unauthenticated",

@@ -23,6 +23,11 @@ from service.serve.job_queue import JobQueue, Place
 from service.serve.metrics import Metrics
 from service.serve.settings import ServerSettings
 
+ANSWER_MARGIN_S = 0.05
+"""The server answers this long before a request's deadline: the time an answer may take to
+leave an event loop busy with other requests and reach the caller (a 504 sent at the deadline
+itself reached a loaded test client 151 ms late)."""
+
 log = logging.getLogger("graspd.server")
 
 CLIENT_DISCONNECTED = "client_disconnected"
@@ -55,23 +60,26 @@ class GraspService:
         )
 
     def deadline(self, timeout_s: float | None) -> float:
-        """time.monotonic() deadline of a request that allows `timeout_s` (None: the default)."""
+        """time.monotonic() by which the server answers a request that allows `timeout_s`
+        (None: the default): ANSWER_MARGIN_S before the caller stops waiting."""
         limit = self.settings.request_timeout_s
-        return time.monotonic() + (limit if timeout_s is None else min(timeout_s, limit))
+        allowed = limit if timeout_s is None else min(timeout_s, limit)
+        return time.monotonic() + max(allowed - ANSWER_MARGIN_S, 0.0)
 
-    def refuse_if_busy(self) -> None:
-        """BusyError when the server is starting, stopping or full: a glance, before anything
-        of the request is read."""
+    def reserve(self, deadline: float) -> Place:
+        """A place in the queue, taken before the request's body is read: waited for up to
+        --busy-wait-s (within the deadline) when every place is taken; BusyError when none
+        came, or at once while the server is starting or stopping."""
+        return self.queue.reserve(self._wait_s(deadline))
+
+    async def reserve_async(self, deadline: float) -> Place:
+        """reserve() without blocking the event loop."""
+        return await self.queue.reserve_async(self._wait_s(deadline))
+
+    def _wait_s(self, deadline: float) -> float:
         if not self.ready.is_set():
             raise BusyError("the server is starting or stopping; retry shortly")
-        if self.queue.full:
-            raise BusyError(self.queue.busy_message())
-
-    def reserve(self) -> Place:
-        """A place in the queue, taken before the request's body is read; BusyError at once
-        when the server is starting, stopping or full."""
-        self.refuse_if_busy()
-        return self.queue.reserve()
+        return max(min(self.settings.busy_wait_s, deadline - time.monotonic()), 0.0)
 
     def submit(self, place: Place, request: DetectRequest, deadline: float) -> Future:
         """Queue a detection in its reserved place. Refused at once: UnknownCellError for a

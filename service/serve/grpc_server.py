@@ -105,7 +105,7 @@ class _Servicer:
         request_id = cell = ""
         try:
             deadline = self.service.deadline(context.time_remaining())
-            with self.service.reserve() as place:
+            with self.service.reserve(deadline) as place:
                 message = parse_proto(raw, graspd_pb2.DetectRequest)
                 request_id, cell = message.request_id, message.cell
                 request = from_proto(message, DetectRequest)
@@ -212,10 +212,12 @@ def create_grpc_server(service: GraspService) -> tuple[grpc.Server, int]:
     """The gRPC server (not started) and the port it bound."""
     settings = service.settings
     limit = settings.max_request_bytes
-    # A Detect call holds a thread while it waits (at most workers + queue of them; the rest
-    # are refused at once), a stream holds one while it is open (at most max_streams); the
+    # A Detect call holds a thread while it is queued or running (at most workers + queue of
+    # them) and while it waits for a place (--busy-wait-s, at most as many again; the rest are
+    # refused at once), a stream holds one while it is open (at most max_streams); the
     # HEALTH_THREADS beyond them answer health and reflection whatever detection is doing.
-    threads = settings.workers + settings.queue + settings.max_streams + HEALTH_THREADS
+    places = settings.workers + settings.queue
+    threads = 2 * places + settings.max_streams + HEALTH_THREADS
     server = grpc.server(
         futures.ThreadPoolExecutor(max_workers=threads, thread_name_prefix="grpc"),
         interceptors=[_ApiKey(service)],

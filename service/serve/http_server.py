@@ -31,7 +31,6 @@ from service.api.schemas import (
     ScorerInfo,
 )
 from service.core.errors import (
-    BusyError,
     DeadlineExceededError,
     ErrorKind,
     GraspdError,
@@ -202,15 +201,14 @@ async def detect(request: Request, service: Service) -> Response:
     request naming its `cell` may leave the scene out and send only the images its profile
     names. Header
     X-Timeout-Ms: how long the caller waits (capped by the server's timeout). A full server
-    answers 503 before reading the body."""
+    waits up to --busy-wait-s for a place, then answers 503, before reading the body."""
     started = time.perf_counter()
     request_id = cell = ""
+    deadline, place = request.state.deadline, request.state.place  # set by _Admission
     try:
-        deadline = service.deadline(timeout_s(request))
-        with service.reserve() as place:  # busy is decided before the body is read
-            detect_request = await read_request(request, service.settings.max_request_bytes)
-            request_id, cell = detect_request.request_id, detect_request.cell
-            future = service.submit(place, detect_request, deadline)
+        detect_request = await read_request(request, service.settings.max_request_bytes)
+        request_id, cell = detect_request.request_id, detect_request.cell
+        future = service.submit(place, detect_request, deadline)
         try:
             response = await asyncio.wait_for(
                 asyncio.wrap_future(future), timeout=max(deadline - time.monotonic(), 0.0)
@@ -232,9 +230,10 @@ async def detect(request: Request, service: Service) -> Response:
 
 
 class _Admission:
-    """ASGI middleware, before any routing: a detect request finding the server full or not
-    ready is answered 503 without its body being read (a storm of retries costs little), and a
-    body over `limit` bytes (declared or streamed) is refused with 413."""
+    """ASGI middleware, before any routing. A detect request's deadline starts here, and its
+    place in the queue is taken here, before its body is read (GraspService.reserve: a full
+    server has it wait up to --busy-wait-s, then answers 503). A body over `limit` bytes
+    (declared or streamed) is refused with 413."""
 
     def __init__(self, app, limit: int, service: GraspService) -> None:
         self.app, self.limit, self.service = app, limit, service
@@ -242,12 +241,6 @@ class _Admission:
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
-        if scope["method"] == "POST" and scope["path"] == DETECT_PATH:
-            try:
-                self.service.refuse_if_busy()
-            except BusyError as exc:
-                self.service.record("http", "", time.perf_counter(), error=exc)
-                return await error_response(exc.kind, str(exc))(scope, receive, send)
         headers = dict(scope.get("headers") or [])
         declared = headers.get(b"content-length")
         too_large = f"request body over the limit of {self.limit} bytes (--max-request-mb)"
@@ -264,7 +257,17 @@ class _Admission:
                 raise PayloadTooLargeError(too_large)
             return message
 
-        return await self.app(scope, limited, send)
+        if scope["method"] != "POST" or scope["path"] != DETECT_PATH:
+            return await self.app(scope, limited, send)
+        try:
+            deadline = self.service.deadline(timeout_s(Request(scope)))
+            place = await self.service.reserve_async(deadline)
+        except GraspdError as exc:
+            self.service.record("http", "", time.perf_counter(), error=exc)
+            return await error_response(exc.kind, str(exc))(scope, receive, send)
+        scope.setdefault("state", {}).update(deadline=deadline, place=place)
+        with place:
+            return await self.app(scope, limited, send)
 
 
 STARLETTE_KINDS = {401: ErrorKind.UNAUTHENTICATED, 413: ErrorKind.PAYLOAD_TOO_LARGE}

@@ -1,10 +1,12 @@
 """The bounded work queue both interfaces submit detections to: a fixed number of worker
 threads and waiting places, and a budget of image pixels admitted at once. A place is taken
-before a request's body is read, so a full server answers busy at once; a request that would
+before a request's body is read, so a full server refuses a request unread (after waiting a
+moment for a place, so that clients retrying at once do not storm it); a request that would
 overrun the pixel budget is refused; one that waited past its deadline is not started."""
 
 from __future__ import annotations
 
+import asyncio
 import threading
 import time
 from collections.abc import Callable
@@ -15,6 +17,10 @@ from service.core.errors import BusyError, DeadlineExceededError
 
 T = TypeVar("T")
 
+WAIT_POLL_S = 0.02
+"""How often a request waiting on an event loop for a place looks for one: a small share of
+one detection."""
+
 
 class JobQueue:
     """`workers` detections run at once, `capacity` more wait, and the requests admitted
@@ -24,14 +30,16 @@ class JobQueue:
         self.workers, self.capacity, self.max_pixels = workers, capacity, max_pixels
         self._executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="detect")
         self._lock = threading.Lock()
+        self._changed = threading.Condition(self._lock)  # notified when a place is given back
         self._free = workers + capacity
+        self._waiting = 0
         self.in_flight = 0
         self.pixels = 0
 
     @property
-    def full(self) -> bool:
-        """No place is free now (a glance: reserve() is what decides)."""
-        return self._free == 0
+    def waiting(self) -> int:
+        """Requests waiting for a place now (reserve with wait_s)."""
+        return self._waiting
 
     def busy_message(self) -> str:
         return (
@@ -39,17 +47,48 @@ class JobQueue:
             "retry shortly"
         )
 
-    def reserve(self) -> Place:
-        """A place in the queue, or BusyError at once when none is free."""
-        with self._lock:
-            if self._free == 0:
-                raise BusyError(self.busy_message())
+    def reserve(self, wait_s: float = 0.0) -> Place:
+        """A place in the queue. When none is free, wait up to `wait_s` for one (at most as many
+        wait as the queue has places; more are refused at once), then BusyError."""
+        give_up = time.monotonic() + wait_s
+        with self._changed:
+            while self._free == 0:
+                left = give_up - time.monotonic()
+                if left <= 0 or self._waiting >= self.workers + self.capacity:
+                    raise BusyError(self.busy_message())
+                self._waiting += 1
+                try:
+                    self._changed.wait(left)
+                finally:
+                    self._waiting -= 1
             self._free -= 1
         return Place(self)
 
+    async def reserve_async(self, wait_s: float = 0.0) -> Place:
+        """reserve() for an event loop: it looks for a place every WAIT_POLL_S instead of
+        blocking its thread."""
+        give_up = time.monotonic() + wait_s
+        while True:
+            with self._lock:
+                if self._free:
+                    self._free -= 1
+                    return Place(self)
+                if (
+                    time.monotonic() + WAIT_POLL_S > give_up
+                    or self._waiting >= self.workers + self.capacity
+                ):
+                    raise BusyError(self.busy_message())
+                self._waiting += 1
+            try:
+                await asyncio.sleep(WAIT_POLL_S)
+            finally:
+                with self._lock:
+                    self._waiting -= 1
+
     def _give_back(self) -> None:
-        with self._lock:
+        with self._changed:
             self._free += 1
+            self._changed.notify()
 
     def _admit(self, pixels: int) -> None:
         with self._lock:

@@ -59,6 +59,14 @@ class ServerSettings(BaseSettings):
     api_key: str | None = Field(None, description="required in X-API-Key / x-api-key when set")
     workers: int = Field(2, ge=1, le=64, description="detections running at once")
     queue: int = Field(16, ge=0, le=10000, description="requests waiting beyond the workers")
+    busy_wait_s: float = Field(
+        1.0,
+        ge=0,
+        description="a detect request finding every place taken waits this long for one "
+        "(within its deadline; at most as many wait as there are places) before it is "
+        "refused as busy: a client retrying at once then asks about once a second, not "
+        "hundreds of times, and the storm no longer delays the answers",
+    )
     max_streams: int = Field(
         32, ge=1, le=10000, description="gRPC DetectStreams open at once (one per PLC gateway)"
     )
