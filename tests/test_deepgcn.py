@@ -43,6 +43,31 @@ def test_fast_edgeconv_is_the_edgewise_layer(training):
     torch.testing.assert_close(fast.norm.running_var, slow.norm.running_var)
 
 
+def test_fast_edgeconv_trains_as_the_edgewise_layer():
+    """The training form's gradients (no (B, N, k, C) tensor, one max per channel) are the
+    edge-wise layer's, for the input and every parameter."""
+    slow, fast = edge_pair()
+    x = torch.randn(2, 50, 5, dtype=torch.float64)
+    idx = dilate(sorted_neighbours(x[..., :3], 12), 4, 3, False, 0.0)
+    weights = torch.randn(2, 50, 7, dtype=torch.float64)
+    grads = []
+    for layer in (slow, fast):
+        inputs = x.clone().requires_grad_()
+        (layer(inputs, idx) * weights).sum().backward()
+        grads.append([inputs.grad] + [p.grad for p in layer.parameters()])
+    for g_slow, g_fast in zip(*grads, strict=True):
+        torch.testing.assert_close(g_fast, g_slow, rtol=1e-9, atol=1e-9)
+
+
+def test_the_training_graph_is_the_networks_graph():
+    """train_step's k-d tree lists are DeepGCN.graph's (float64: no rounding ties)."""
+    from training.gcn.train_gcn import xyz_graph
+
+    model = suction_model("fast")
+    xyz = torch.rand(2, 300, 3, dtype=torch.float64)
+    assert torch.equal(xyz_graph(xyz, model.graph_size), model.graph(xyz))
+
+
 def test_dilation_takes_every_dth_and_stochastic_only_when_asked():
     neighbours = torch.arange(40).reshape(1, 1, 40)
     assert dilate(neighbours, 4, 3, False, 1.0).tolist() == [[[0, 3, 6, 9]]]

@@ -2,13 +2,16 @@
 the trained network by `graspd-eval`."""
 
 import csv
+import itertools
 import json
+import shutil
 
 import pytest
 import torch
 
 from training.cli.graspd_eval import main as eval_main
-from training.gcn.train_gcn import TrainConfig, load_model, train
+from training.data.dataset import MANIFEST_FILE
+from training.gcn.train_gcn import TrainConfig, load_model, make_schedule, train
 
 
 @pytest.mark.slow
@@ -90,3 +93,88 @@ def test_multi_angle_labels_follow_the_turned_cloud(tiny_dataset):
 def test_suction_has_no_multi_angle_head():
     with pytest.raises(ValueError, match="gripper head"):
         TrainConfig(effector="suction", head="multi-angle")
+
+
+def _with_val_split(tiny_dataset, tmp_path):
+    """A copy of the tiny dataset whose test scene is a validation scene."""
+    data = tmp_path / "data"
+    shutil.copytree(tiny_dataset, data)
+    manifest = json.loads((data / MANIFEST_FILE).read_text())
+    for parts in manifest["sets"].values():
+        for scene in parts["scenes"]:
+            scene["split"] = "val" if scene["split"] == "test1" else scene["split"]
+    (data / MANIFEST_FILE).write_text(json.dumps(manifest))
+    return data
+
+
+@pytest.mark.slow
+def test_validation_keeps_the_best_weights_and_leaves_training_unchanged(tmp_path, tiny_dataset):
+    data = _with_val_split(tiny_dataset, tmp_path)
+    config = TrainConfig(effector="suction", variant="fast", steps=4, batch=2, points=512)
+    train(data, tmp_path / "plain", config)
+    run = tmp_path / "validated"
+    last = train(data, run, config.model_copy(update={"validate_every": 2}))
+    rows = list(csv.DictReader((run / "validation.csv").open()))
+    assert [int(r["step"]) for r in rows] == [2, 4]
+    scores = [float(r["val_top1"]) for r in rows]
+    best_step = 4 if scores[1] >= scores[0] else 2
+    assert last["best"] == {"step": best_step, "top1": pytest.approx(max(scores), abs=1e-4)}
+    assert torch.load(run / "best.pt", weights_only=False)["step"] == best_step
+
+    plain = torch.load(tmp_path / "plain" / "checkpoint.pt", weights_only=False)["model"]
+    validated = torch.load(run / "checkpoint.pt", weights_only=False)["model"]
+    for name, p in plain.items():  # validating changed nothing of the training itself
+        assert torch.equal(p, validated[name]), name
+    model, _ = load_model(run)  # the best weights, not the last
+    best = torch.load(run / "best.pt", weights_only=False)["model"]
+    for name, p in model.state_dict().items():
+        assert torch.equal(p, best[name]), name
+
+
+def test_validation_needs_a_val_split(tmp_path, tiny_dataset):
+    config = TrainConfig(effector="suction", steps=2, points=256, validate_every=1)
+    with pytest.raises(ValueError, match="no val scenes"):
+        train(tiny_dataset, tmp_path / "run", config)
+
+
+@pytest.mark.slow
+def test_a_budget_stops_the_run_with_a_checkpoint(tmp_path, tiny_dataset):
+    run = tmp_path / "run"
+    config = TrainConfig(effector="suction", steps=50, batch=1, points=256, budget_minutes=1e-6)
+    last = train(tiny_dataset, run, config)
+    assert last["stopped"] == "budget" and last["step"] == 1
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["step"] == 1
+    last = train(tiny_dataset, run, config.model_copy(update={"budget_minutes": None, "steps": 3}))
+    assert last["stopped"] == "steps" and last["step"] == 3
+
+
+def test_the_cosine_schedule_warms_up_then_ends_at_zero():
+    config = TrainConfig(effector="suction", schedule="cosine", warmup_steps=4, steps=20)
+    optimiser = torch.optim.Adam([torch.nn.Parameter(torch.zeros(1))], lr=config.lr)
+    schedule = make_schedule(optimiser, config)
+    rates = []
+    for _ in range(config.steps + 1):
+        rates.append(schedule.get_last_lr()[0])
+        optimiser.step()
+        schedule.step()
+    assert rates[:5] == pytest.approx([0.25e-3, 0.5e-3, 0.75e-3, 1e-3, 1e-3])
+    assert all(a >= b for a, b in itertools.pairwise(rates[4:]))
+    assert rates[-1] == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.slow
+def test_a_cosine_run_cannot_be_stretched(tmp_path, tiny_dataset):
+    config = TrainConfig(effector="suction", schedule="cosine", steps=1, batch=1, points=256)
+    train(tiny_dataset, tmp_path / "run", config)
+    with pytest.raises(ValueError, match="other settings"):
+        train(tiny_dataset, tmp_path / "run", config.model_copy(update={"steps": 2}))
+
+
+def test_the_card_names_the_step_it_ships():
+    from training.gcn.shipping import deviations, shipped_step
+
+    assert shipped_step({"step": 10, "best": {"step": 6, "top1": 0.7}}) == 6
+    assert shipped_step({"step": 10, "best": None}) == 10
+    config = TrainConfig(effector="suction", schedule="cosine", steps=300, validate_every=100)
+    words = " ".join(deviations(config, "fast"))
+    assert "cosine to 0 at step 300" in words and "best on the val split" in words

@@ -28,9 +28,10 @@ def build_parser() -> argparse.ArgumentParser:
         "folder (scenes preprocessed by the service's pipeline once, cached under DATA/cache). "
         "Adam, step decay, a fresh point sample every step, neutral at zero loss, random "
         "rotation about z for suction only, as the paper. Writes OUT/checkpoint.pt, "
-        "OUT/metrics.csv (loss per step) and OUT/config.json; run again with the same "
-        "settings to resume. Every option can also be set by the environment variable named in "
-        "its help; a flag wins over the variable.",
+        "OUT/metrics.csv (loss per step) and OUT/config.json; with --validate-every, "
+        "OUT/validation.csv and the best weights OUT/best.pt; stops at --steps or "
+        "--budget-minutes; run again with the same settings to resume. Every option can also "
+        "be set by the environment variable named in its help; a flag wins over the variable.",
     )
     parser.add_argument("effector", choices=["suction", "gripper"], help="the network to train")
     parser.add_argument("--data", type=Path, required=True, help="dataset folder")

@@ -51,17 +51,23 @@ def baseline_method(effector: str, end_effectors: EndEffectorConfig) -> Method:
 
 
 def run_method(run: Path) -> Method:
-    """A training run folder's network in torch: the function its ONNX export computes
-    (`training.gcn.onnx_export.Affordance`), on the service's network input and the run's
-    preprocessing. The paper variant's 16 gripper rotations go 4 at a time (their
-    feature-space distances are 16 x N x N)."""
+    """A training run folder's network in torch (its best validated weights, when it has
+    them): `model_method` of the run's model."""
+    from training.gcn.train_gcn import load_model
+
+    return model_method(*load_model(run))
+
+
+def model_method(model, config) -> Method:
+    """A torch DeepGCN and its TrainConfig: the function its ONNX export computes
+    (`training.gcn.onnx_export.Affordance`, which puts the model in eval mode), on the
+    service's network input and the run's preprocessing. The paper variant's 16 gripper
+    rotations go 4 at a time (their feature-space distances are 16 x N x N)."""
     import torch
 
     from service.grasping.inference import default_features
     from training.gcn.onnx_export import Affordance
-    from training.gcn.train_gcn import load_model
 
-    model, config = load_model(run)
     network = Affordance(model, share_graph=config.effector == "gripper")
     features = default_features(config.effector)
 

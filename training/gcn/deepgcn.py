@@ -83,26 +83,84 @@ class EdgeConv(nn.Module):
         c = x.shape[-1]
         w1, w2 = self.linear.weight[:, :c], self.linear.weight[:, c:]
         a = x @ (w1 - w2).T + self.linear.bias  # (B, N, C)
-        b = gather(x @ w2.T, idx)  # (B, N, k, C)
         norm = self.norm
         if norm.training:
-            mean_b = b.mean(dim=2)
-            mean = a.mean(dim=(0, 1)) + mean_b.mean(dim=(0, 1))
-            square = (a**2).mean(dim=(0, 1)) + 2 * (a * mean_b).mean(dim=(0, 1))
-            square = square + (b**2).mean(dim=(0, 1, 2))
-            var = square - mean**2
-            count = b.shape[0] * b.shape[1] * b.shape[2]
-            with torch.no_grad():
-                m = norm.momentum
-                norm.running_mean.mul_(1 - m).add_(m * mean)
-                norm.running_var.mul_(1 - m).add_(m * var * count / max(count - 1, 1))
-                norm.num_batches_tracked += 1
-        else:
-            mean, var = norm.running_mean, norm.running_var
-        scale = norm.weight / torch.sqrt(var + norm.eps)
-        shift = norm.bias - scale * mean
+            return self._fast_training(x, idx, a, w2)
+        b = gather(x @ w2.T, idx)  # (B, N, k, C)
+        scale = norm.weight / torch.sqrt(norm.running_var + norm.eps)
+        shift = norm.bias - scale * norm.running_mean
         extreme = torch.where(scale >= 0, b.max(dim=2).values, b.min(dim=2).values)
         return torch.relu(scale * (a + extreme) + shift)
+
+    def _fast_training(
+        self, x: torch.Tensor, idx: torch.Tensor, a: torch.Tensor, w2: torch.Tensor
+    ) -> torch.Tensor:
+        """The fast form with BatchNorm's batch statistics, without a (B, N, k, C) tensor:
+        the sign of each channel's BatchNorm scale is its weight's, so B is projected with
+        that sign and every extreme is a max; the neighbours' max and mean come from
+        `neighbour_max_mean`, and the mean of B_j squared over the edges is a sum over points
+        weighted by how often each is a neighbour."""
+        norm = self.norm
+        sign = torch.where(norm.weight >= 0, 1.0, -1.0).to(a.dtype).detach()
+        signed = x @ (w2 * sign[:, None]).T  # (B, N, C): sign * B
+        top, mean_signed = neighbour_max_mean(signed, idx)
+        mean_b = sign * mean_signed  # (B, N, C): the mean of B_j over i's neighbours
+        B, N, k = idx.shape
+        rows = (idx + N * torch.arange(B).view(B, 1, 1)).reshape(-1)
+        uses = torch.bincount(rows, minlength=B * N).to(a.dtype)  # times each point is a j
+        count = B * N * k
+        square_b = (uses[:, None] * signed.reshape(B * N, -1) ** 2).sum(dim=0) / count
+        mean = a.mean(dim=(0, 1)) + mean_b.mean(dim=(0, 1))
+        square = (a**2).mean(dim=(0, 1)) + 2 * (a * mean_b).mean(dim=(0, 1)) + square_b
+        var = square - mean**2
+        with torch.no_grad():
+            m = norm.momentum
+            norm.running_mean.mul_(1 - m).add_(m * mean)
+            norm.running_var.mul_(1 - m).add_(m * var * count / max(count - 1, 1))
+            norm.num_batches_tracked += 1
+        scale = norm.weight / torch.sqrt(var + norm.eps)
+        shift = norm.bias - scale * mean
+        return torch.relu(scale * (a + sign * top) + shift)
+
+
+def neighbour_max_mean(
+    values: torch.Tensor, idx: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, N, C) max and mean of `values` (B, N, C) over each point's neighbours idx (B, N, k),
+    one neighbour at a time, so that neither pass holds a (B, N, k, C) tensor; the max's
+    gradient goes to the neighbour that gave it, the mean's to all of them."""
+    return _NeighbourMaxMean.apply(values, idx)
+
+
+class _NeighbourMaxMean(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, values: torch.Tensor, idx: torch.Tensor):
+        B, N, C = values.shape
+        flat = values.reshape(B * N, C)
+        rows = (idx + N * torch.arange(B).view(B, 1, 1)).reshape(B * N, -1)
+        top = flat[rows[:, 0]]
+        total = top.clone()
+        for t in range(1, rows.shape[1]):
+            v = flat[rows[:, t]]
+            total += v
+            torch.maximum(top, v, out=top)
+        ctx.save_for_backward(flat, rows, top)
+        return top.reshape(B, N, C), (total / rows.shape[1]).reshape(B, N, C)
+
+    @staticmethod
+    def backward(ctx, grad_top: torch.Tensor, grad_mean: torch.Tensor):
+        """Each neighbour gets the mean's share; the first neighbour equal to the max (one,
+        as torch.max picks one) gets the max's gradient too."""
+        flat, rows, top = ctx.saved_tensors
+        grad_top = grad_top.reshape(top.shape)
+        share = grad_mean.reshape(top.shape) / rows.shape[1]
+        grad = torch.zeros_like(flat)
+        unclaimed = torch.ones_like(top, dtype=torch.bool)
+        for t in range(rows.shape[1]):
+            hit = (flat[rows[:, t]] == top) & unclaimed
+            unclaimed &= ~hit
+            grad.index_add_(0, rows[:, t], torch.where(hit, grad_top + share, share))
+        return grad.reshape(grad_mean.shape), None
 
 
 class DeepGCN(nn.Module):
@@ -144,9 +202,14 @@ class DeepGCN(nn.Module):
             nn.Linear(256, classes * angles),
         )
 
+    @property
+    def graph_size(self) -> int:
+        """Neighbours in the fast variant's shared list: k times the largest dilation."""
+        return self.k * max(self.layers - 1, 1)
+
     def graph(self, xyz: torch.Tensor) -> torch.Tensor:
-        """The fast variant's shared neighbour list (B, N, k * max dilation) from xyz."""
-        return sorted_neighbours(xyz, self.k * max(self.layers - 1, 1))
+        """The fast variant's shared neighbour list (B, N, graph_size) from xyz."""
+        return sorted_neighbours(xyz, self.graph_size)
 
     def forward(self, features: torch.Tensor, graph: torch.Tensor | None = None) -> torch.Tensor:
         """(B, N, C) -> (B, N, classes) logits, or (B, N, angles, classes) when angles > 1.

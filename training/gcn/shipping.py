@@ -36,13 +36,27 @@ def deviations(config: TrainConfig, model_variant: str) -> list[str]:
     out = ["weights stored as float16 in the ONNX file (arithmetic in float32)"]
     if config.points != PAPER_NUM_POINTS:
         out.append(f"{config.points} points per cloud instead of {PAPER_NUM_POINTS} (CPU time)")
-    if config.steps < config.decay_steps():
+    if config.schedule == "cosine":
+        out.append(
+            f"learning rate: {config.warmup_steps} warm-up steps, then a cosine to 0 at step "
+            f"{config.steps} (the paper: step decay)"
+        )
+    elif config.steps < config.decay_steps():
         out.append(f"{config.steps} steps (CPU budget; the learning rate never decayed)")
+    if config.validate_every:
+        out.append("the weights of the step that scored best on the val split, every "
+                   f"{config.validate_every} steps")  # fmt: skip
     if model_variant == "fast":
         out.append("fast variant: one dilated xyz k-NN graph shared by all layers")
     if config.head == "multi-angle":
         out.append("multi-angle head: one pass predicts all 16 angles (paper: 16 passes)")
     return out
+
+
+def shipped_step(summary: dict) -> int:
+    """The step whose weights are exported: the best validated one (best.pt), else the last."""
+    best = summary.get("best")
+    return best["step"] if best else summary["step"]
 
 
 def architecture(model) -> Architecture:
@@ -162,7 +176,7 @@ def ship(
             opset=OPSET,
         ),
         training=Training(
-            steps=config.steps,
+            steps=shipped_step(summary),
             batch=config.batch_size(),
             points=config.points,
             lr=config.lr,

@@ -14,6 +14,8 @@ Variant = Literal["paper", "fast"]
 """DeepGCN graphs: the paper's dynamic feature-space k-NN, or one xyz graph (training.gcn)."""
 GripperHead = Literal["per-rotation", "multi-angle"]
 """Gripper outputs: one pass per rotated cloud (the paper), or all 16 angles in one pass."""
+Schedule = Literal["step", "cosine"]
+"""Learning-rate schedules: the paper's step decay, or warm-up and cosine over --steps."""
 
 
 class TrainConfig(BaseModel):
@@ -44,6 +46,26 @@ class TrainConfig(BaseModel):
         "50000 gripper, the paper's)",
     )
     decay: float = Field(0.5, gt=0, le=1, description="the learning rate's step decay factor")
+    schedule: Schedule = Field(
+        "step",
+        description="learning rate: step = the paper's (times --decay every --decay-every "
+        "steps); cosine = a linear warm-up over --warmup-steps, then a cosine to 0 at --steps "
+        "(for a budget of a few thousand steps, where the paper's decay never comes)",
+    )
+    warmup_steps: int = Field(50, ge=0, description="cosine schedule: steps of linear warm-up")
+    budget_minutes: float | None = Field(
+        None,
+        gt=0,
+        description="stop, with a checkpoint, once the run has spent this long (training and "
+        "validation, summed over resumes); --steps still sets the schedule",
+    )
+    validate_every: int | None = Field(
+        None,
+        ge=1,
+        description="steps between validations on the val split (top-1 precision, one "
+        "sampling of every scene); the best is kept as best.pt, which graspd-export ships. "
+        "None: no validation, the last step is shipped",
+    )
     seed: int = Field(0, description="seed of the weights and of every step's sample")
     checkpoint_every: int = Field(100, ge=1, description="steps between checkpoints")
     labels: LabelMode = Field(

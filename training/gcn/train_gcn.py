@@ -7,11 +7,14 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from service.core.config import PipelineConfig
 from service.core.geometry import rotation_z
@@ -27,12 +30,16 @@ from service.perception.pipeline import sample_indices
 from training.data.annotation_tools import BAD, GOOD
 from training.data.cache import CachedScene, cached_scenes
 from training.data.dataset import folders_by_split
+from training.eval.evaluate import evaluate, model_method
 from training.gcn.deepgcn import DeepGCN, gripper_model, suction_model
 from training.gcn.train_config import TrainConfig
 from training.progress import Progress
 
 CHECKPOINT = "checkpoint.pt"
+BEST = "best.pt"
+"""The weights that scored best on the val split (--validate-every)."""
 METRICS = "metrics.csv"
+VALIDATION = "validation.csv"
 MODEL_GOOD, MODEL_BAD, MODEL_NEUTRAL = 0, 1, 2
 """Output channels: the affordance is the first (the paper's Eq. 1)."""
 
@@ -90,19 +97,74 @@ def training_batch(
     return torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ys))
 
 
+PHASES = ("batch", "knn", "forward", "backward", "optimiser")
+"""The parts of a training step, in order (benchmarks/train_speed.py times each)."""
+
+
+def xyz_graph(xyz: torch.Tensor, count: int) -> torch.Tensor:
+    """(B, N, count) indices of each point's `count` nearest points in xyz (B, N, 3), itself
+    first, by a k-d tree: DeepGCN.graph's lists (which rank a full distance matrix, float32
+    rounding included) at a fraction of its cost."""
+    lists = [
+        cKDTree(cloud).query(cloud, k=min(count, len(cloud)), workers=torch.get_num_threads())[1]
+        for cloud in xyz.detach().numpy()
+    ]
+    return torch.from_numpy(np.stack(lists).astype(np.int64))
+
+
+def train_step(
+    model: DeepGCN,
+    optimiser: torch.optim.Optimizer,
+    loss_fn: torch.nn.Module,
+    scenes: list[CachedScene],
+    config: TrainConfig,
+    rng: np.random.Generator,
+    clock: Callable[[str], None] | None = None,
+) -> tuple[float | None, int]:
+    """One step on a fresh batch: its loss (None when no point of it is labelled) and its
+    labelled points. `clock(phase)` is called as each of PHASES ends (the paper variant builds
+    its graphs inside the forward pass, so its "knn" is only the fast variant's shared graph)."""
+    tick = clock or (lambda _phase: None)
+    x, y = training_batch(scenes, config, rng)
+    tick("batch")
+    graph = xyz_graph(x[..., :3], model.graph_size) if model.variant == "fast" else None
+    tick("knn")
+    labelled = int((y != MODEL_NEUTRAL).sum())
+    logits = model(x, graph)
+    loss = loss_fn(logits.reshape(-1, logits.shape[-1]), y.reshape(-1)) if labelled else None
+    tick("forward")
+    optimiser.zero_grad()
+    if loss is not None:
+        loss.backward()
+    tick("backward")
+    if loss is not None:
+        optimiser.step()
+    tick("optimiser")
+    return (None if loss is None else loss.item()), labelled
+
+
 def train(data: Path, out: Path, config: TrainConfig, workers: int = 1) -> dict:
-    """Train (or resume) a run in `out`; returns the last logged figures."""
+    """Train (or resume) a run in `out` until --steps or --budget-minutes; returns the last
+    logged figures. With --validate-every, the val split scores the network every so many
+    steps and the best weights are kept as best.pt."""
     out.mkdir(parents=True, exist_ok=True)
-    folders = folders_by_split(data).get("train", [])
-    if not folders:
+    by_split = folders_by_split(data)
+    if not by_split.get("train"):
         raise ValueError(f"{data}: no train scenes")
+    if config.validate_every and not by_split.get("val"):
+        raise ValueError(f"{data}: no val scenes to validate on (--validate-every)")
     pipeline = PipelineConfig(preprocess=config.preprocess)
-    scenes = cached_scenes(folders, data / "cache", pipeline, workers, config.labels)
+    scenes = cached_scenes(by_split["train"], data / "cache", pipeline, workers, config.labels)
+    val_scenes = (
+        cached_scenes(by_split["val"], data / "cache", pipeline, workers, config.labels)
+        if config.validate_every
+        else []
+    )
     torch.manual_seed(config.seed)
     model = make_model(config)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr, betas=(config.beta1, 0.999))
-    schedule = torch.optim.lr_scheduler.StepLR(optimiser, config.decay_steps(), config.decay)
-    step, elapsed = 0, 0.0
+    schedule = make_schedule(optimiser, config)
+    step, elapsed, validation_s, best = 0, 0.0, 0.0, None
     checkpoint = out / CHECKPOINT
     if checkpoint.exists():
         state = torch.load(checkpoint, weights_only=False)
@@ -114,6 +176,7 @@ def train(data: Path, out: Path, config: TrainConfig, workers: int = 1) -> dict:
         schedule.load_state_dict(state["schedule"])
         torch.set_rng_state(state["torch_rng"])
         step, elapsed = state["step"], state["elapsed_s"]
+        validation_s, best = state.get("validation_s", 0.0), state.get("best")
     (out / "config.json").write_text(config.model_dump_json(indent=2) + "\n")
     loss_fn = torch.nn.CrossEntropyLoss(ignore_index=MODEL_NEUTRAL)
     new_log = not (out / METRICS).exists()
@@ -121,41 +184,96 @@ def train(data: Path, out: Path, config: TrainConfig, workers: int = 1) -> dict:
     writer = csv.writer(log)
     if new_log:
         writer.writerow(["step", "loss", "lr", "labelled_points", "seconds"])
+    budget_s = None if config.budget_minutes is None else 60 * config.budget_minutes
     progress = Progress(config.steps, f"{config.effector} steps", done=step)
     model.train()
-    last = {}
+    last, stopped = {}, "steps"
     while step < config.steps:
+        if budget_s is not None and elapsed + validation_s >= budget_s:
+            stopped = "budget"
+            break
         start = time.perf_counter()
         rng = np.random.default_rng([config.seed, step])
-        x, y = training_batch(scenes, config, rng)
-        labelled = int((y != MODEL_NEUTRAL).sum())
-        logits = model(x)
-        loss = loss_fn(logits.reshape(-1, logits.shape[-1]), y.reshape(-1)) if labelled else None
-        optimiser.zero_grad()
-        if loss is not None:
-            loss.backward()
-            optimiser.step()
+        loss, labelled = train_step(model, optimiser, loss_fn, scenes, config, rng)
         schedule.step()
         step += 1
         elapsed += time.perf_counter() - start
         last = {
             "step": step,
-            "loss": None if loss is None else loss.item(),
+            "loss": loss,
             "lr": schedule.get_last_lr()[0],
             "labelled_points": labelled,
             "seconds": round(elapsed, 2),
         }
         writer.writerow(last.values())
         progress.step()
-        if step % config.checkpoint_every == 0 or step == config.steps:
+        validate_now = config.validate_every and (
+            step % config.validate_every == 0 or step == config.steps
+        )
+        if validate_now:
+            start = time.perf_counter()
+            top1 = validation_top1(model, config, val_scenes)
+            validation_s += time.perf_counter() - start
+            _log_validation(out, step, top1)
+            if top1 is not None and (best is None or top1 >= best["top1"]):
+                best = {"step": step, "top1": top1}
+                _save(out / BEST, model, optimiser, schedule, step, elapsed, config)
+        if validate_now or step % config.checkpoint_every == 0 or step == config.steps:
             log.flush()
-            _save(checkpoint, model, optimiser, schedule, step, elapsed, config)
+            _save(checkpoint, model, optimiser, schedule, step, elapsed, config,
+                  validation_s=validation_s, best=best)  # fmt: skip
     progress.close()
     log.close()
+    if stopped == "budget" and last:
+        _save(checkpoint, model, optimiser, schedule, step, elapsed, config,
+              validation_s=validation_s, best=best)  # fmt: skip
     if last:
-        last.update(hardware=hardware(), code_version=code_version())
+        last.update(
+            stopped=stopped,
+            validation_s=round(validation_s, 2),
+            best=best,
+            hardware=hardware(),
+            code_version=code_version(),
+        )
         (out / "summary.json").write_text(json.dumps(last, indent=2) + "\n")
     return json.loads((out / "summary.json").read_text())
+
+
+def make_schedule(
+    optimiser: torch.optim.Optimizer, config: TrainConfig
+) -> torch.optim.lr_scheduler.LRScheduler:
+    """The paper's step decay, or a linear warm-up and a cosine to 0 at config.steps."""
+    if config.schedule == "step":
+        return torch.optim.lr_scheduler.StepLR(optimiser, config.decay_steps(), config.decay)
+    warmup, total = config.warmup_steps, config.steps
+
+    def factor(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        done = min((step - warmup) / max(total - warmup, 1), 1.0)
+        return 0.5 * (1 + math.cos(math.pi * done))
+
+    return torch.optim.lr_scheduler.LambdaLR(optimiser, factor)
+
+
+def validation_top1(model: DeepGCN, config: TrainConfig, scenes: list[CachedScene]) -> float | None:
+    """Top-1 precision of the network on the validation scenes (one seeded sampling of each,
+    the labels the run trains on: under whole-scene labels a floor pick is a miss); the
+    model is back in training mode afterwards."""
+    method = model_method(model, config)
+    figures = evaluate(scenes, config.effector, method.scorer, runs=1, num_points=config.points)
+    model.train()
+    return figures["top1"]["mean"]
+
+
+def _log_validation(out: Path, step: int, top1: float | None) -> None:
+    path = out / VALIDATION
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        writer = csv.writer(f)
+        if new:
+            writer.writerow(["step", "val_top1"])
+        writer.writerow([step, "" if top1 is None else round(top1, 4)])
 
 
 def hardware() -> str:
@@ -165,7 +283,7 @@ def hardware() -> str:
     return f"{cpu}, {torch.get_num_threads()} torch threads, {device}, torch {torch.__version__}"
 
 
-def _save(path: Path, model, optimiser, schedule, step: int, elapsed: float, config) -> None:
+def _save(path: Path, model, optimiser, schedule, step: int, elapsed: float, config, **extra):
     temp = path.with_suffix(".tmp")
     torch.save(
         {
@@ -176,6 +294,7 @@ def _save(path: Path, model, optimiser, schedule, step: int, elapsed: float, con
             "elapsed_s": elapsed,
             "config": config.model_dump(),
             "torch_rng": torch.get_rng_state(),
+            **extra,
         },
         temp,
     )
@@ -184,13 +303,19 @@ def _save(path: Path, model, optimiser, schedule, step: int, elapsed: float, con
 
 def _identity(config: dict) -> dict:
     """What makes a run the same run: everything but how long it goes and how often it saves
-    (a run may be continued for more steps)."""
-    return {k: v for k, v in config.items() if k not in ("steps", "checkpoint_every")}
+    or validates (a run may be continued for more steps, unless its cosine schedule ends at
+    its --steps)."""
+    free = {"checkpoint_every", "budget_minutes", "validate_every"}
+    if config.get("schedule", "step") == "step":
+        free.add("steps")
+    return {k: v for k, v in config.items() if k not in free}
 
 
 def load_model(run: Path) -> tuple[DeepGCN, TrainConfig]:
-    """The trained network of a run folder, in eval mode."""
-    state = torch.load(run / CHECKPOINT, weights_only=False)
+    """The trained network of a run folder, in eval mode: its best validated weights
+    (best.pt) when it was validated, else its last."""
+    best = run / BEST
+    state = torch.load(best if best.exists() else run / CHECKPOINT, weights_only=False)
     config = TrainConfig.model_validate(state["config"])
     model = make_model(config)
     model.load_state_dict(state["model"])
