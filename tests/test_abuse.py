@@ -297,9 +297,9 @@ def test_a_request_waits_for_a_place_in_the_queue():
     queue.reserve().release()
 
 
-def detection_running(servers, body: bytes) -> threading.Thread:
+def detection_running(servers, body: bytes, **kwargs) -> threading.Thread:
     """A thread whose request is running on the server's worker once this returns."""
-    holder = threading.Thread(target=http_detect, args=(servers, body))
+    holder = threading.Thread(target=http_detect, args=(servers, body), kwargs=kwargs)
     holder.start()
     deadline = time.monotonic() + 10
     while (
@@ -351,6 +351,19 @@ def test_a_full_server_holds_a_request_for_a_place(sample, start_servers):
     holder.join(60)
     assert_http(reply, 503, "busy", "retry")
     assert 0.1 < waited_s < 5, waited_s
+
+
+def test_a_request_without_the_key_takes_no_place(sample, start_servers):
+    """On a full server, a request without the API key is answered 401 at once: it neither
+    waits for a place nor takes one from a client that has the key."""
+    servers = start_servers(workers=1, queue=0, warmup=False, busy_wait_s=60.0, api_key="k")
+    body = sample.model_dump_json().encode()
+    holder = detection_running(servers, body, headers={"X-API-Key": "k"})
+    reply = http_detect(servers, body)
+    still_running = holder.is_alive()  # the 401 did not wait for the place it holds
+    holder.join(60)
+    assert_http(reply, 401, "unauthenticated", "API key")
+    assert still_running
 
 
 # --- deadlines stop the work ---------------------------------------------------------------------

@@ -99,13 +99,17 @@ def get_service(request: Request) -> GraspService:
 Service = Annotated[GraspService, Depends(get_service)]
 
 
-def require_api_key(request: Request, service: Service) -> None:
-    """Refuse the request unless it brings the configured key (none configured: all pass)."""
+def presented_key(request: Request) -> str | None:
+    """The API key a request brings (X-API-Key, or Authorization: Bearer), if any."""
     auth = request.headers.get("authorization", "")
-    key = request.headers.get(API_KEY_HEADER) or (
+    return request.headers.get(API_KEY_HEADER) or (
         auth[7:] if auth.lower().startswith("bearer ") else None
     )
-    if not service.authorized(key):
+
+
+def require_api_key(request: Request, service: Service) -> None:
+    """Refuse the request unless it brings the configured key (none configured: all pass)."""
+    if not service.authorized(presented_key(request)):
         error = UnauthenticatedError(f"missing or wrong API key (header {API_KEY_HEADER})")
         service.record("http", "", time.perf_counter(), error=error)
         raise error
@@ -257,10 +261,15 @@ class _Admission:
                 raise PayloadTooLargeError(too_large)
             return message
 
-        if scope["method"] != "POST" or scope["path"] != DETECT_PATH:
+        request = Request(scope)
+        if (
+            scope["method"] != "POST"
+            or scope["path"] != DETECT_PATH
+            or not self.service.authorized(presented_key(request))  # its 401 needs no place
+        ):
             return await self.app(scope, limited, send)
         try:
-            deadline = self.service.deadline(timeout_s(Request(scope)))
+            deadline = self.service.deadline(timeout_s(request))
             place = await self.service.reserve_async(deadline)
         except GraspdError as exc:
             self.service.record("http", "", time.perf_counter(), error=exc)
