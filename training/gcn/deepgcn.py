@@ -106,8 +106,8 @@ class EdgeConv(nn.Module):
         top, mean_signed = neighbour_max_mean(signed, idx)
         mean_b = sign * mean_signed  # (B, N, C): the mean of B_j over i's neighbours
         B, N, k = idx.shape
-        rows = (idx + N * torch.arange(B).view(B, 1, 1)).reshape(-1)
-        uses = torch.bincount(rows, minlength=B * N).to(a.dtype)  # times each point is a j
+        # how often each point is some point's neighbour j
+        uses = torch.bincount(batch_rows(idx).reshape(-1), minlength=B * N).to(a.dtype)
         count = B * N * k
         square_b = (uses[:, None] * signed.reshape(B * N, -1) ** 2).sum(dim=0) / count
         mean = a.mean(dim=(0, 1)) + mean_b.mean(dim=(0, 1))
@@ -121,6 +121,12 @@ class EdgeConv(nn.Module):
         scale = norm.weight / torch.sqrt(var + norm.eps)
         shift = norm.bias - scale * mean
         return torch.relu(scale * (a + sign * top) + shift)
+
+
+def batch_rows(idx: torch.Tensor) -> torch.Tensor:
+    """(B * N, k) rows of the neighbours idx (B, N, k) among the batch's B * N points."""
+    B, N, k = idx.shape
+    return (idx + N * torch.arange(B).view(B, 1, 1)).reshape(B * N, k)
 
 
 def neighbour_max_mean(
@@ -137,7 +143,7 @@ class _NeighbourMaxMean(torch.autograd.Function):
     def forward(ctx, values: torch.Tensor, idx: torch.Tensor):
         B, N, C = values.shape
         flat = values.reshape(B * N, C)
-        rows = (idx + N * torch.arange(B).view(B, 1, 1)).reshape(B * N, -1)
+        rows = batch_rows(idx)
         top = flat[rows[:, 0]]
         total = top.clone()
         for t in range(1, rows.shape[1]):
