@@ -261,12 +261,10 @@ class _Admission:
                 raise PayloadTooLargeError(too_large)
             return message
 
+        if scope["method"] != "POST" or scope["path"] != DETECT_PATH:
+            return await self.app(scope, limited, send)
         request = Request(scope)
-        if (
-            scope["method"] != "POST"
-            or scope["path"] != DETECT_PATH
-            or not self.service.authorized(presented_key(request))  # its 401 needs no place
-        ):
+        if not self.service.authorized(presented_key(request)):  # its 401 needs no place
             return await self.app(scope, limited, send)
         try:
             deadline = self.service.deadline(timeout_s(request))

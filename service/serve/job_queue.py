@@ -41,6 +41,11 @@ class JobQueue:
         """Requests waiting for a place now (reserve with wait_s)."""
         return self._waiting
 
+    @property
+    def _waiters_full(self) -> bool:
+        """As many wait for a place as the queue has places (held under the lock)."""
+        return self._waiting >= self.workers + self.capacity
+
     def busy_message(self) -> str:
         return (
             f"all {self.workers} workers are busy and {self.capacity} requests are waiting; "
@@ -54,7 +59,7 @@ class JobQueue:
         with self._changed:
             while self._free == 0:
                 left = give_up - time.monotonic()
-                if left <= 0 or self._waiting >= self.workers + self.capacity:
+                if left <= 0 or self._waiters_full:
                     raise BusyError(self.busy_message())
                 self._waiting += 1
                 try:
@@ -73,10 +78,7 @@ class JobQueue:
                 if self._free:
                     self._free -= 1
                     return Place(self)
-                if (
-                    time.monotonic() + WAIT_POLL_S > give_up
-                    or self._waiting >= self.workers + self.capacity
-                ):
+                if time.monotonic() + WAIT_POLL_S > give_up or self._waiters_full:
                     raise BusyError(self.busy_message())
                 self._waiting += 1
             try:

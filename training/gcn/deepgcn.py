@@ -103,11 +103,12 @@ class EdgeConv(nn.Module):
         norm = self.norm
         sign = torch.where(norm.weight >= 0, 1.0, -1.0).to(a.dtype).detach()
         signed = x @ (w2 * sign[:, None]).T  # (B, N, C): sign * B
-        top, mean_signed = neighbour_max_mean(signed, idx)
+        rows = batch_rows(idx)
+        top, mean_signed = neighbour_max_mean(signed, rows)
         mean_b = sign * mean_signed  # (B, N, C): the mean of B_j over i's neighbours
         B, N, k = idx.shape
         # how often each point is some point's neighbour j
-        uses = torch.bincount(batch_rows(idx).reshape(-1), minlength=B * N).to(a.dtype)
+        uses = torch.bincount(rows.reshape(-1), minlength=B * N).to(a.dtype)
         count = B * N * k
         square_b = (uses[:, None] * signed.reshape(B * N, -1) ** 2).sum(dim=0) / count
         mean = a.mean(dim=(0, 1)) + mean_b.mean(dim=(0, 1))
@@ -130,20 +131,19 @@ def batch_rows(idx: torch.Tensor) -> torch.Tensor:
 
 
 def neighbour_max_mean(
-    values: torch.Tensor, idx: torch.Tensor
+    values: torch.Tensor, rows: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """(B, N, C) max and mean of `values` (B, N, C) over each point's neighbours idx (B, N, k),
+    """(B, N, C) max and mean of `values` (B, N, C) over each point's neighbours, rows (B * N, k),
     one neighbour at a time, so that neither pass holds a (B, N, k, C) tensor; the max's
     gradient goes to the neighbour that gave it, the mean's to all of them."""
-    return _NeighbourMaxMean.apply(values, idx)
+    return _NeighbourMaxMean.apply(values, rows)
 
 
 class _NeighbourMaxMean(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, values: torch.Tensor, idx: torch.Tensor):
+    def forward(ctx, values: torch.Tensor, rows: torch.Tensor):
         B, N, C = values.shape
         flat = values.reshape(B * N, C)
-        rows = batch_rows(idx)
         top = flat[rows[:, 0]]
         total = top.clone()
         for t in range(1, rows.shape[1]):
