@@ -15,6 +15,7 @@ together, and retry a busy answer at once unless --honour-retry-after.
 
     python benchmarks/load.py [--clients 1 2 4 8 16 32] [--seconds 20] [--bad-share 0 0.2]
                               [--honour-retry-after] [-- SERVE FLAGS]
+    python benchmarks/load.py --url http://HOST:PORT grpc://HOST:PORT ...   # a running server
     python benchmarks/load.py --memory MEGAPIXELS   # peak memory at that pixel budget
     python benchmarks/load.py --cancel VIEWS        # the worker freed after a 504
 """
@@ -386,6 +387,21 @@ def measure_cancel(serve_flags: list[str], views: int, deadline_s: float) -> dic
     }
 
 
+@dataclass
+class RunningServer:
+    """A server this benchmark did not start (`--url`): its addresses, nothing to stop."""
+
+    http: str
+    grpc: str
+
+    def __enter__(self) -> RunningServer:
+        httpx.get(f"{self.http}/readyz").raise_for_status()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--clients", type=int, nargs="+", default=[1, 2, 4, 8, 16, 32])
@@ -415,8 +431,18 @@ def main() -> int:
         help="instead: how long the worker goes on after the 504 of a VIEWS-view 4096x3072 "
         "request with a 3 s deadline",
     )
+    parser.add_argument(
+        "--url",
+        default=None,
+        metavar="HTTP_URL GRPC_URL",
+        nargs=2,
+        help="load a server already running there (e.g. the container of deploy/smoke.sh: "
+        "http://HOST:PORT grpc://HOST:PORT) instead of starting one",
+    )
     parser.add_argument("serve_flags", nargs="*", help="passed to graspd serve (after --)")
     args = parser.parse_args()
+    if args.url and (args.serve_flags or args.memory is not None or args.cancel is not None):
+        parser.error("--url loads a running server: no serve flags, --memory or --cancel with it")
 
     calibration = {"cpu": cpu_model(), "matmul_gflops": round(matmul_peak(), 1)}
     if args.memory is not None:
@@ -428,14 +454,15 @@ def main() -> int:
         print(json.dumps({**calibration, **result}, indent=1))
         return 0
     rows = []
-    with Server(args.serve_flags) as server:
+    with RunningServer(*args.url) if args.url else Server(args.serve_flags) as server:
         grpc_target = server.grpc.removeprefix("grpc://")
         print(
             f"{calibration['cpu']}, {os.cpu_count()} cores; float32 matmul "
             f"{calibration['matmul_gflops']:.0f} GFLOP/s (this run's calibration)"
         )
+        served = f"running at {args.url[0]}" if args.url else " ".join(args.serve_flags)
         print(
-            f"server: {' '.join(args.serve_flags) or 'defaults'}; {args.seconds:g} s a row; "
+            f"server: {served or 'defaults'}; {args.seconds:g} s a row; "
             f"clients {'wait' if args.honour_retry_after else 'do not wait'} after a busy answer"
         )
         for bad_share in args.bad_share:

@@ -1,5 +1,6 @@
-"""Docker cannot run here: check that the compose file and the Dockerfile say what they must,
-and that the image installs with the README's own command."""
+"""What the compose file and the Dockerfile must say, checked without a container runtime: the
+GPU box's reservation, the CPU profile without it, the README's own install. That they build
+and run is tests/test_container.py (podman)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ def _readme_main_command() -> str:
 def test_compose_file_names_what_a_gpu_box_needs():
     compose = yaml.safe_load((ROOT / "deploy" / "docker-compose.yml").read_text())
     service = compose["services"]["graspd"]
+    assert service["profiles"] == ["gpu"]
     assert service["build"]["args"]["VARIANT"] == "gpu"
     assert service["build"]["context"] == ".."
     assert {"8080:8080", "50051:50051"} <= set(service["ports"])
@@ -36,6 +38,18 @@ def test_compose_file_names_what_a_gpu_box_needs():
     )
 
 
+def test_compose_cpu_profile_is_the_gpu_service_without_the_gpu():
+    compose = yaml.safe_load((ROOT / "deploy" / "docker-compose.yml").read_text())
+    gpu, cpu = compose["services"]["graspd"], compose["services"]["graspd-cpu"]
+    assert cpu["profiles"] == ["cpu"] and cpu["build"]["args"]["VARIANT"] == "cpu"
+    assert "deploy" not in cpu and cpu["environment"]["GRASPD_DEVICE"] == "cpu"
+    shared = set(gpu) - {"profiles", "build", "image", "environment", "deploy"}
+    assert shared and all(cpu[key] == gpu[key] for key in shared)
+    assert {k: v for k, v in cpu["environment"].items() if k != "GRASPD_DEVICE"} == {
+        k: v for k, v in gpu["environment"].items() if k != "GRASPD_DEVICE"
+    }
+
+
 def test_dockerfile_installs_like_the_readme_and_serves():
     docker = (ROOT / "Dockerfile").read_text()
     command = _readme_main_command()
@@ -44,9 +58,10 @@ def test_dockerfile_installs_like_the_readme_and_serves():
     assert readme_apt - {"python3-venv"} <= docker_apt - {"--no-install-recommends"}
     assert "pip install ." in command
     assert re.search(r"pip install (--no-cache-dir )?\.\s", docker)
-    assert "ARG VARIANT=cpu" in docker and "onnxruntime-gpu" in docker
+    assert "ARG VARIANT=cpu" in docker and "onnxruntime-gpu[cuda,cudnn]" in docker
+    assert re.search(r"^ARG BASE=\S+\nFROM \$\{BASE\}$", docker, re.M)
     assert 'CMD ["serve"]' in docker and "EXPOSE 8080 50051" in docker
     assert "HEALTHCHECK" in docker and "/readyz" in docker
-    assert "COPY models ./models" in docker and "torch" not in docker.split("FROM", 1)[1]
+    assert "COPY models ./models" in docker and "torch" not in docker.split("\nFROM", 1)[1]
     for path in re.findall(r"^COPY (\S+)", docker, re.M):
         assert (ROOT / path).exists(), path

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from service.core.config import PreprocessConfig
-from service.grasping.inference import AffordanceModel
+from service.grasping.inference import CUDA_PROVIDER, AffordanceModel, check_device
 from service.grasping.model_card import ModelCardError, find_cards, load_card
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
@@ -152,3 +152,13 @@ def test_the_papers_benchmark_runs_on_the_papers_labels_and_says_so(tmp_path, bo
     figures = json.loads((out / "gcn-vs-fcn.json").read_text())
     gcn = next(m for n, m in figures["methods"]["suction"].items() if n.startswith("GCN"))
     assert gcn["test1"]["labels"] == "paper" and "its ONNX file" in gcn["unit"]
+
+
+def test_a_cuda_session_that_fell_back_to_the_cpu_is_refused_only_when_cuda_was_demanded():
+    """onnxruntime-gpu without a usable GPU gives a CPU session, saying so only in its log."""
+    asked = [CUDA_PROVIDER, "CPUExecutionProvider"]
+    with pytest.raises(RuntimeError, match="could not start its CUDA provider"):
+        check_device("cuda", asked, ["CPUExecutionProvider"])
+    check_device("cuda", asked, asked)
+    check_device("auto", asked, ["CPUExecutionProvider"])
+    check_device("cpu", ["CPUExecutionProvider"], ["CPUExecutionProvider"])

@@ -135,3 +135,16 @@ def test_schemathesis_finds_no_server_error_and_no_schema_violation(server, tmp_
     )  # fmt: skip
     assert result.returncode == 0, result.stdout[-4000:]
     assert "passed" in result.stdout
+
+
+def test_serve_refuses_cuda_where_onnxruntime_cannot_give_it():
+    """This CPU machine's onnxruntime has no CUDA provider: `--device cuda` must refuse to start
+    and say why, not serve on the CPU."""
+    result = subprocess.run(
+        [BIN / "graspd", "serve", "--device", "cuda", "--http-port", "0", "--grpc-port", "0"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert result.returncode == 1
+    assert "device cuda asked for, but this onnxruntime has no CUDAExecutionProvider" in (
+        result.stderr
+    )

@@ -139,6 +139,11 @@ class Detector:
                 "loaded model",
                 extra={"effector": effector, "model": card.name, "providers": network.providers},
             )
+            if network.cuda_fell_back:
+                log.warning(
+                    "CUDA provider could not start: this network runs on the CPU",
+                    extra={"effector": effector, "providers": network.providers},
+                )
 
     def scorers(self) -> dict[str, ScorerInfo]:
         """Which scorer runs for each end effector."""

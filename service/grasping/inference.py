@@ -66,18 +66,38 @@ def network_input(
     return np.stack([rotated_features(*cloud, features, k) for k in range(GRIPPER_ANGLES)])
 
 
+CUDA_PROVIDER = "CUDAExecutionProvider"
+
+
 def providers(device: str) -> list[str]:
     """onnxruntime execution providers for `device`: cpu, cuda, or auto (CUDA when this
-    onnxruntime build has it, as onnxruntime-gpu does)."""
-    has_cuda = "CUDAExecutionProvider" in ort.get_available_providers()
+    onnxruntime build has it, as onnxruntime-gpu does). For CUDA, the CUDA and cuDNN libraries
+    of onnxruntime-gpu's pip extras are loaded first (`onnxruntime.preload_dlls`), so that no
+    system-wide CUDA install is needed."""
+    has_cuda = CUDA_PROVIDER in ort.get_available_providers()
     if device == "cuda" and not has_cuda:
         raise RuntimeError(
             "device cuda asked for, but this onnxruntime has no CUDAExecutionProvider "
             "(install onnxruntime-gpu)"
         )
     if device in ("cuda", "auto") and has_cuda:
-        return ["CUDAExecutionProvider", "CPUExecutionProvider"]
+        if hasattr(ort, "preload_dlls"):
+            ort.preload_dlls()
+        return [CUDA_PROVIDER, "CPUExecutionProvider"]
     return ["CPUExecutionProvider"]
+
+
+def check_device(device: str, asked: list[str], got: list[str]) -> None:
+    """Refuse a session that asked for CUDA with `device` cuda and did not get it: onnxruntime
+    then runs on the CPU, saying so only in its own log (no GPU visible, no driver, or a CUDA
+    or cuDNN library missing)."""
+    if device == "cuda" and CUDA_PROVIDER in asked and CUDA_PROVIDER not in got:
+        raise RuntimeError(
+            "device cuda asked for, but onnxruntime could not start its CUDA provider (no GPU "
+            "visible, no NVIDIA driver, or a CUDA / cuDNN library missing: onnxruntime's log "
+            f"above says which); the session got {got}. Serve with --device auto or cpu to "
+            "run on the CPU"
+        )
 
 
 class AffordanceModel:
@@ -97,8 +117,12 @@ class AffordanceModel:
         options.intra_op_num_threads = threads
         self.effector, self.head = effector, head
         self.features = features or default_features(effector)
-        self.session = ort.InferenceSession(str(path), options, providers=providers(device))
+        asked = providers(device)
+        self.session = ort.InferenceSession(str(path), options, providers=asked)
         self.providers = self.session.get_providers()
+        check_device(device, asked, self.providers)
+        self.cuda_fell_back = CUDA_PROVIDER in asked and CUDA_PROVIDER not in self.providers
+        """True when CUDA was asked for (device auto) and onnxruntime ran on the CPU instead."""
         self.input_name = self.session.get_inputs()[0].name
 
     @classmethod
