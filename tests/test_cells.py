@@ -159,6 +159,31 @@ def test_the_registry_reloads_and_keeps_the_last_valid_version(cells, tmp_path):
         CellRegistry(folder)
 
 
+def test_a_configmap_volume_update_is_reloaded(cells, tmp_path):
+    """A Kubernetes ConfigMap volume as the kubelet writes it: NAME.json -> ..data/NAME.json,
+    ..data -> a timestamped folder, and an update is a new folder with ..data swapped to it
+    in one rename."""
+    folder = tmp_path / "cells"
+    folder.mkdir()
+    profile = load_cell(cells / "line1.json")
+
+    def publish(version: str, description: str) -> None:
+        (folder / version).mkdir()
+        write_cell(
+            folder / version / "line1.json", profile.model_copy(update={"description": description})
+        )
+        (folder / "..data_tmp").symlink_to(version)
+        (folder / "..data_tmp").rename(folder / "..data")
+
+    publish("..2026_12_17_08_00_00.1", "first")
+    (folder / "line1.json").symlink_to("..data/line1.json")
+    registry = CellRegistry(folder, rescan_s=0.0)
+    assert [e.name for e in registry.entries()] == ["line1"]
+    assert registry.get("line1").profile.description == "first"
+    publish("..2026_12_17_08_01_00.2", "second")
+    assert registry.get("line1").profile.description == "second"
+
+
 @pytest.mark.slow
 def test_requests_name_their_cell_over_http_and_grpc(start_servers, cells, cell_scene, tmp_path):
     servers = start_servers(cells=cells)
