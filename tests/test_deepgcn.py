@@ -43,12 +43,17 @@ def test_fast_edgeconv_is_the_edgewise_layer(training):
     torch.testing.assert_close(fast.norm.running_var, slow.norm.running_var)
 
 
-def test_fast_edgeconv_trains_as_the_edgewise_layer():
+@pytest.mark.parametrize("duplicated", [False, True])
+def test_fast_edgeconv_trains_as_the_edgewise_layer(duplicated):
     """The training form's gradients (no (B, N, k, C) tensor, one max per channel) are the
-    edge-wise layer's, for the input and every parameter."""
+    edge-wise layer's, for the input and every parameter; with every point there twice (as a
+    cloud sampled with replacement has some), maxima tie, and both give the first its
+    gradient."""
     slow, fast = edge_pair()
     x = torch.randn(2, 50, 5, dtype=torch.float64)
-    idx = dilate(sorted_neighbours(x[..., :3], 12), 4, 3, False, 0.0)
+    if duplicated:
+        x[:, 25:] = x[:, :25]
+    idx = dilate(sorted_neighbours(x[..., :3], 12), 4, 1 if duplicated else 3, False, 0.0)
     weights = torch.randn(2, 50, 7, dtype=torch.float64)
     grads = []
     for layer in (slow, fast):

@@ -135,37 +135,52 @@ def neighbour_max_mean(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(B, N, C) max and mean of `values` (B, N, C) over each point's neighbours, rows (B * N, k),
     one neighbour at a time, so that neither pass holds a (B, N, k, C) tensor; the max's
-    gradient goes to the neighbour that gave it, the mean's to all of them."""
+    gradient goes to the first neighbour that gave it (as torch.max picks one), the mean's to
+    all of them."""
     return _NeighbourMaxMean.apply(values, rows)
 
 
 class _NeighbourMaxMean(torch.autograd.Function):
     @staticmethod
     def forward(ctx, values: torch.Tensor, rows: torch.Tensor):
+        """The max, and for each (point, channel) the slot of the neighbour that first gave it
+        (a byte: a later neighbour takes the slot only where it is strictly greater, and slots
+        only grow, so the running maximum of `slot * greater` is the last such slot)."""
         B, N, C = values.shape
+        k = rows.shape[1]
+        assert k <= 256, "neighbour slots are kept in one byte"
         flat = values.reshape(B * N, C)
-        top = flat[rows[:, 0]]
+        columns = rows.T.contiguous()  # (k, B * N): one neighbour's rows, contiguous
+        top = flat.index_select(0, columns[0])
         total = top.clone()
-        for t in range(1, rows.shape[1]):
-            v = flat[rows[:, t]]
-            total += v
-            torch.maximum(top, v, out=top)
-        ctx.save_for_backward(flat, rows, top)
-        return top.reshape(B, N, C), (total / rows.shape[1]).reshape(B, N, C)
+        neighbour = torch.empty_like(top)
+        greater = torch.empty(top.shape, dtype=torch.bool)
+        slot = torch.zeros(top.shape, dtype=torch.uint8)
+        code = torch.empty_like(slot)
+        for t in range(1, k):
+            torch.index_select(flat, 0, columns[t], out=neighbour)
+            total += neighbour
+            torch.gt(neighbour, top, out=greater)
+            torch.mul(greater.view(torch.uint8), t, out=code)
+            torch.maximum(slot, code, out=slot)
+            torch.maximum(top, neighbour, out=top)
+        ctx.save_for_backward(rows, slot)
+        return top.reshape(B, N, C), (total / k).reshape(B, N, C)
 
     @staticmethod
     def backward(ctx, grad_top: torch.Tensor, grad_mean: torch.Tensor):
-        """Each neighbour gets the mean's share; the first neighbour equal to the max (one,
-        as torch.max picks one) gets the max's gradient too."""
-        flat, rows, top = ctx.saved_tensors
-        grad_top = grad_top.reshape(top.shape)
-        share = grad_mean.reshape(top.shape) / rows.shape[1]
-        grad = torch.zeros_like(flat)
-        unclaimed = torch.ones_like(top, dtype=torch.bool)
-        for t in range(rows.shape[1]):
-            hit = (flat[rows[:, t]] == top) & unclaimed
-            unclaimed &= ~hit
-            grad.index_add_(0, rows[:, t], torch.where(hit, grad_top + share, share))
+        """The max's gradient scattered once to the neighbours its slots name; the mean's share
+        added one neighbour at a time."""
+        rows, slot = ctx.saved_tensors
+        n, c = slot.shape
+        source = rows.gather(1, slot.long())  # (B * N, C): the row that gave each max
+        grad = torch.zeros(n * c, dtype=grad_top.dtype)
+        channel = torch.arange(c)
+        grad.index_add_(0, (source * c + channel).reshape(-1), grad_top.reshape(-1))
+        grad = grad.view(n, c)
+        share = grad_mean.reshape(n, c) / rows.shape[1]
+        for column in rows.T.contiguous():
+            grad.index_add_(0, column, share)
         return grad.reshape(grad_mean.shape), None
 
 
