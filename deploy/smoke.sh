@@ -41,9 +41,10 @@ trap cleanup EXIT
 now() { date +%s.%N; }
 since() { python3 -c "import sys; print(f'{float(sys.argv[2]) - float(sys.argv[1]):.1f}')" "$1" "$(now)"; }
 free_port() { python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
+ready() { python3 -c 'import sys, urllib.request; urllib.request.urlopen(sys.argv[1] + "/readyz", timeout=2)' "$1" 2>/dev/null; }
 wait_ready() {  # URL SECONDS
     local deadline=$(($(date +%s) + $2))
-    until curl -sf "$1/readyz" >/dev/null; do
+    until ready "$1"; do
         [ "$(date +%s)" -lt "$deadline" ] || return 1
         sleep 0.5
     done
