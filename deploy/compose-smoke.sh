@@ -26,8 +26,6 @@ trap cleanup EXIT
 
 command -v podman-compose >/dev/null || fail "podman-compose not found (pip install podman-compose)"
 command -v graspd >/dev/null || fail "graspd not on PATH (the README's install)"
-podman image exists "$base" || podman pull -q "$base" >/dev/null 2>&1 \
-    || fail "the base image $base is not here and cannot be pulled (deploy/base-image.sh)"
 . "$root/deploy/podman-env.sh" "$base"
 export GRASPD_BASE=$base
 
@@ -40,8 +38,12 @@ until podman healthcheck run "$container" >/dev/null 2>&1; do
 done
 echo "health check: healthy $(($(date +%s) - start)) s after up (the build included)"
 echo "restart policy: $(podman inspect "$container" --format '{{.HostConfig.RestartPolicy.Name}}')"
-graspd detect --url http://127.0.0.1:8080 --json >/dev/null 2>&1 \
-    && fail "a request without the API key was answered" || echo "without the key: refused"
+refusal=$(graspd detect --url http://127.0.0.1:8080 2>&1 >/dev/null) \
+    && fail "a request without the API key was answered"
+case $refusal in
+    *"API key"*) echo "without the key: refused (${refusal#error: })" ;;
+    *) fail "a request without the API key failed, but not for the key: $refusal" ;;
+esac
 answer=$(graspd detect --url http://127.0.0.1:8080 --api-key "$key" --json) || fail "detect failed"
 echo "detect over HTTP: $(echo "$answer" | python3 -c 'import json, sys; print(len(json.load(sys.stdin)["grasps"]))') grasps"
 graspd detect --url grpc://127.0.0.1:50051 --api-key "$key" >/dev/null || fail "detect over gRPC failed"

@@ -2,8 +2,10 @@
 # Where its defaults cannot (a sandbox: cgroups v1 with an empty v2 hierarchy beside it, which
 # crun refuses; no CAP_SYS_RESOURCE to raise the open-file and process limits podman asks
 # for), it exports CONTAINERS_CONF with runc and the host's own hard limits, and says so.
-# Needs: $1 an image to try.
+# Needs: $1 the base image (pulled if it is not here), and the caller's fail().
 podman_env_probe_image=$1
+podman image exists "$podman_env_probe_image" || podman pull -q "$podman_env_probe_image" >/dev/null 2>&1 \
+    || fail "the base image $podman_env_probe_image is not here and cannot be pulled: make one with deploy/base-image.sh and pass --base localhost/graspd-base:bookworm"
 if ! podman_env_err=$(podman run --rm --entrypoint true "$podman_env_probe_image" 2>&1); then
     echo "podman's defaults cannot start a container here: $(echo "$podman_env_err" | tail -1)"
     podman_env_nproc=$(ulimit -Hu)
@@ -20,9 +22,7 @@ default_ulimits = ["nofile=$(ulimit -Hn):$(ulimit -Hn)", "nproc=$podman_env_npro
 [engine]
 runtime = "runc"
 CONF
-    podman_env_err=$(podman run --rm --entrypoint true "$podman_env_probe_image" 2>&1) || {
-        echo "smoke: FAILED: no container runs here, with runc and the host's limits either: $podman_env_err"
-        exit 1
-    }
+    podman_env_err=$(podman run --rm --entrypoint true "$podman_env_probe_image" 2>&1) \
+        || fail "no container runs here, with runc and the host's limits either: $podman_env_err"
     echo "so: runc, nofile $(ulimit -Hn) and nproc $podman_env_nproc (the host's hard limits), in $CONTAINERS_CONF"
 fi

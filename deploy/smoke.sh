@@ -53,8 +53,6 @@ wait_ready() {  # URL SECONDS
 command -v podman >/dev/null || fail "podman not found (apt-get install podman)"
 command -v graspd >/dev/null || fail "graspd not on PATH (the README's install, then . .venv/bin/activate)"
 
-podman image exists "$base" || podman pull -q "$base" >/dev/null 2>&1 \
-    || fail "the base image $base is not here and cannot be pulled: make one with deploy/base-image.sh and pass --base localhost/graspd-base:bookworm"
 . "$root/deploy/podman-env.sh" "$base"
 
 t0=$(now)

@@ -164,22 +164,22 @@ class _NeighbourMaxMean(torch.autograd.Function):
             torch.mul(greater.view(torch.uint8), t, out=code)
             torch.maximum(slot, code, out=slot)
             torch.maximum(top, neighbour, out=top)
-        ctx.save_for_backward(rows, slot)
+        ctx.save_for_backward(columns, slot)
         return top.reshape(B, N, C), (total / k).reshape(B, N, C)
 
     @staticmethod
     def backward(ctx, grad_top: torch.Tensor, grad_mean: torch.Tensor):
         """The max's gradient scattered once to the neighbours its slots name; the mean's share
         added one neighbour at a time."""
-        rows, slot = ctx.saved_tensors
+        columns, slot = ctx.saved_tensors
         n, c = slot.shape
-        source = rows.gather(1, slot.long())  # (B * N, C): the row that gave each max
+        source = columns.T.gather(1, slot.long())  # (B * N, C): the row that gave each max
         grad = torch.zeros(n * c, dtype=grad_top.dtype)
         channel = torch.arange(c)
         grad.index_add_(0, (source * c + channel).reshape(-1), grad_top.reshape(-1))
         grad = grad.view(n, c)
-        share = grad_mean.reshape(n, c) / rows.shape[1]
-        for column in rows.T.contiguous():
+        share = grad_mean.reshape(n, c) / len(columns)
+        for column in columns:
             grad.index_add_(0, column, share)
         return grad.reshape(grad_mean.shape), None
 
