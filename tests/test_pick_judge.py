@@ -8,12 +8,12 @@ from service.core.geometry import make_transform, rotation_z
 from service.grasping.grasp_geometry import gripper_rotation, suction_rotations
 from training.eval.pick_judge import (
     JudgeRules,
-    SceneTruth,
     judge_grasp,
     judge_gripper,
     judge_suction,
 )
 from training.sim.parts import part_set
+from training.sim.truth import SceneTruth
 
 PARTS = {p.name: p for s in ("known", "novel") for p in part_set(s)}
 EE = EndEffectorConfig()

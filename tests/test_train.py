@@ -5,6 +5,7 @@ import csv
 import itertools
 import json
 import shutil
+from dataclasses import replace
 
 import pytest
 import torch
@@ -178,3 +179,82 @@ def test_the_card_names_the_step_it_ships():
     config = TrainConfig(effector="suction", schedule="cosine", steps=300, validate_every=100)
     words = " ".join(deviations(config, "fast"))
     assert "cosine to 0 at step 300" in words and "best on the val split" in words
+
+
+def test_dense_gripper_labels_and_class_weights_are_checked_settings():
+    with pytest.raises(ValueError, match="dense is for the gripper"):
+        TrainConfig(effector="suction", gripper_labels="dense")
+    with pytest.raises(ValueError, match="needs --labels scene"):
+        TrainConfig(effector="gripper", gripper_labels="dense", labels="paper")
+    from training.gcn.shipping import deviations
+
+    config = TrainConfig(effector="gripper", gripper_labels="dense", class_weights="balanced")
+    words = " ".join(deviations(config, "fast"))
+    assert "dense gripper labels" in words and "class-balanced loss" in words
+
+
+@pytest.mark.slow
+def test_a_dense_balanced_gripper_run_trains_on_the_dense_labels(tmp_path, tiny_dataset):
+    import numpy as np
+
+    from service.core.config import PipelineConfig
+    from training.data.cache import cached_scenes
+    from training.data.dataset import scene_folders
+    from training.eval.evaluate import evaluate, model_method
+    from training.gcn.train_gcn import MODEL_BAD, MODEL_GOOD, class_weights, to_model_classes
+
+    data = _with_val_split(tiny_dataset, tmp_path)
+    config = TrainConfig(
+        effector="gripper",
+        head="multi-angle",
+        gripper_labels="dense",
+        class_weights="balanced",
+        steps=2,
+        batch=2,
+        points=256,
+        validate_every=2,
+    )
+    run = tmp_path / "run"
+    last = train(data, run, config)
+    assert last["step"] == 2 and last["loss"] is not None
+
+    folders = {
+        split: [f for f, s in scene_folders(data) if s == split] for split in ("train", "val")
+    }
+    scenes = cached_scenes(folders["train"], data / "cache", PipelineConfig())
+    val = [
+        replace(s, gripper=s.gripper_dense)
+        for s in cached_scenes(folders["val"], data / "cache", PipelineConfig())
+    ]
+    model, _ = load_model(run)
+    on_dense = evaluate(val, "gripper", model_method(model, config).scorer, 1, 256)["top1"]["mean"]
+    assert last["best"]["top1"] == pytest.approx(on_dense)  # validated on the dense labels
+    args = ["precision", "--data", str(data), "--method", "model", "--splits", "val"]
+    args += ["--runs", "1", "--points", "256", "--out", str(tmp_path / "eval")]
+    args += ["--model", str(run / "checkpoint.pt"), "--gripper-labels", "dense"]
+    assert eval_main(args) == 0  # the last weights (step 2) on the same labels: the same figure
+    figures = json.loads((tmp_path / "eval" / "eval.json").read_text())
+    assert figures["gripper_labels"] == "dense"
+    assert figures["results"]["gripper"]["val"]["top1"]["mean"] == pytest.approx(on_dense)
+    assert eval_main([*args, "--labels", "paper"]) == 2
+    counts = np.bincount(
+        np.concatenate([to_model_classes(s.gripper_dense).ravel() for s in scenes]), minlength=3
+    )
+    weights = class_weights(scenes, config).numpy()
+    assert last["class_weights"] == pytest.approx(weights.tolist(), abs=1e-4)
+    good, bad = weights[MODEL_GOOD] * counts[MODEL_GOOD], weights[MODEL_BAD] * counts[MODEL_BAD]
+    assert good == pytest.approx(bad) and weights[MODEL_GOOD] > 10 * weights[MODEL_BAD]
+    lines = np.concatenate([to_model_classes(s.gripper).ravel() for s in scenes])
+    assert counts[MODEL_GOOD] > 3 * (lines == MODEL_GOOD).sum()  # the dense labels were used
+
+
+def test_dense_gripper_labels_need_the_simulators_truth(tmp_path, tiny_dataset):
+    from training.sim.truth import TRUTH_FILE
+
+    data = tmp_path / "data"
+    shutil.copytree(tiny_dataset, data, ignore=shutil.ignore_patterns("cache"))
+    for truth in data.rglob(TRUTH_FILE):
+        truth.unlink()
+    config = TrainConfig(effector="gripper", gripper_labels="dense", steps=1, points=256)
+    with pytest.raises(ValueError, match="no dense gripper labels"):
+        train(data, tmp_path / "run", config)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import get_args
 
 from service.api.schemas import END_EFFECTORS
 from service.core.config import DEFAULT_NUM_POINTS
@@ -22,6 +23,7 @@ from training.eval.evaluate import (
     run_method,
 )
 from training.eval.precision_report import write_report
+from training.gcn.train_config import GripperLabels
 
 
 def _precision_parser(sub: argparse._SubParsersAction) -> None:
@@ -46,7 +48,8 @@ def _precision_parser(sub: argparse._SubParsersAction) -> None:
         "--model",
         type=Path,
         help="a model card (models/suction.json: its ONNX file through onnxruntime, as the "
-        "service runs it) or a training run folder (graspd-train --out, in torch)",
+        "service runs it), a training run folder (graspd-train --out, in torch: its best "
+        "validated weights) or one of its weights files (RUN/checkpoint.pt: the last step's)",
     )
     _add_effector_option(p, list(END_EFFECTORS), "end effectors (baseline)")
     p.add_argument(
@@ -58,6 +61,14 @@ def _precision_parser(sub: argparse._SubParsersAction) -> None:
         "Test 2 are for final figures",
     )
     add_labels_option(p)
+    p.add_argument(
+        "--gripper-labels",
+        choices=get_args(GripperLabels),
+        default="lines",
+        help="gripper: lines = the annotated lines; dense = every point on top of a part "
+        "judged at every angle on a generated scene's truth (training.data.dense_labels; "
+        "needs --labels scene): 7-17x the counted top-1 events of the lines on the val split",
+    )
     p.add_argument("--runs", type=int, default=5, help="samplings per scene")
     p.add_argument("--points", type=int, default=DEFAULT_NUM_POINTS, help="points sampled")
     p.add_argument(
@@ -69,9 +80,12 @@ def _precision_parser(sub: argparse._SubParsersAction) -> None:
 
 def _run_precision(args: argparse.Namespace) -> int:
     end_effectors = dataset_end_effectors(args.data)
+    if args.gripper_labels == "dense" and args.labels != "scene":
+        raise GraspdError("--gripper-labels dense needs --labels scene (the whole-scene truth)")
     results: dict = {
         "method": args.method,
         "labels": args.labels,
+        "gripper_labels": args.gripper_labels,
         "runs": args.runs,
         "points": args.points,
         "end_effectors": end_effectors.model_dump(),
@@ -83,7 +97,14 @@ def _run_precision(args: argparse.Namespace) -> int:
         results["model"] = str(args.model)
     for method in methods:
         results["results"][method.effector] = evaluate_on_splits(
-            args.data, method, args.splits, args.runs, args.points, args.workers, args.labels
+            args.data,
+            method,
+            args.splits,
+            args.runs,
+            args.points,
+            args.workers,
+            args.labels,
+            args.gripper_labels,
         )
     print(write_report(results, args.out))
     print(f"wrote {args.out / 'eval.json'}, {args.out / 'eval.md'} and the plots")
@@ -93,11 +114,13 @@ def _run_precision(args: argparse.Namespace) -> int:
 def _model_method(model: Path | None) -> Method:
     if model is not None and model.suffix == ".json" and model.is_file():
         return card_method(model)
-    if model is not None and (model / "checkpoint.pt").exists():
+    if model is not None and (
+        (model / "checkpoint.pt").exists() or (model.suffix == ".pt" and model.is_file())
+    ):
         return run_method(model)
     raise GraspdError(
-        "--method model needs --model CARD.json (a shipped model card) or RUN (a graspd-train "
-        f"folder with checkpoint.pt); got {model}"
+        "--method model needs --model CARD.json (a shipped model card), RUN (a graspd-train "
+        f"folder with checkpoint.pt) or RUN/checkpoint.pt (its last weights); got {model}"
     )
 
 

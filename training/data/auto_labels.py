@@ -16,7 +16,7 @@ from service.core.config import SuctionCup, TwoFingerGripper
 from service.perception.heightmap import HeightmapGrid, sample_nearest
 from training.data.annotation_tools import BAD, GOOD, NEUTRAL
 from training.data.labels_3d import GripperLine
-from training.sim.render import RayHits, SurfaceProbe
+from training.sim.render import Mesh, RayHits, SurfaceProbe, cast_down
 
 
 @dataclass(frozen=True)
@@ -113,6 +113,22 @@ class BinTop:
     def at(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Height and part index at continuous pixels (N, 2)."""
         return sample_nearest(self.height, uv), sample_nearest(self.part_map, uv)
+
+
+def bin_top(
+    meshes: list[Mesh],
+    mesh_part: np.ndarray,
+    T_world_bin: np.ndarray,
+    bin_size_m: tuple[float, float, float],
+    resolution_m: float,
+    probe: SurfaceProbe,
+) -> BinTop:
+    """The true top view of a bin of meshes ((M,) part index each, -1 for bin and ground) on a
+    grid whose 3 cm margin covers the walls."""
+    L, W, H = bin_size_m
+    grid = HeightmapGrid(L, W, resolution_m, margin_m=0.03)
+    height, ids = cast_down(meshes, T_world_bin, grid, H + 0.3, threads=1)
+    return BinTop(height, np.append(mesh_part, -1)[ids], grid, probe)
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,9 @@ class CachedScene:
     """(N,) uint8 classes."""
     gripper: np.ndarray | None
     """(16, N) uint8 classes."""
+    gripper_dense: np.ndarray | None
+    """(16, N) uint8: `gripper` with every point on top of a part judged (generated scenes,
+    whole-scene labels)."""
     off_part: np.ndarray | None
     """(N,) bool: shows no part (container, floor, ground); None without part images."""
 
@@ -45,8 +48,12 @@ CACHED_CODE = (
     "service.perception",
     "service.grasping.gripper_angles",
     "training.data",
+    "training.sim.truth",
+    "training.sim.render",
+    "training.sim.parts",
 )
-"""The code a cached scene is made by: scene reading, the pipeline, the labels and the cache."""
+"""The code a cached scene is made by: scene reading, the pipeline, the labels and the cache,
+and the rebuilt true surfaces the dense labels are judged on."""
 
 
 @functools.cache
@@ -83,6 +90,8 @@ def build(folder: Path, path: Path, config: PipelineConfig, labels: LabelMode) -
         arrays["suction"] = suction
     if gripper is not None:
         arrays["gripper"] = gripper
+    if per_point.gripper_dense is not None:
+        arrays["gripper_dense"] = per_point.gripper_dense
     if per_point.off_part is not None:
         arrays["off_part"] = per_point.off_part
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -101,6 +110,7 @@ def load(folder: Path, path: Path) -> CachedScene:
             bin_size_m=tuple(float(v) for v in z["bin_size_m"]),
             suction=z.get("suction"),
             gripper=z.get("gripper"),
+            gripper_dense=z.get("gripper_dense"),
             off_part=z.get("off_part"),
         )
 

@@ -21,7 +21,7 @@ from service.core.scene import Scene, View, write_scene
 from service.core.version import code_version
 from service.perception.heightmap import HeightmapGrid
 from training.data.annotation_tools import write_pat
-from training.data.auto_labels import BinTop, PartStatus, gripper_lines, suction_mask
+from training.data.auto_labels import BinTop, PartStatus, bin_top, gripper_lines, suction_mask
 from training.data.dataset import MANIFEST_FILE
 from training.data.labelled_scene import (
     PART_IMAGE,
@@ -43,13 +43,13 @@ from training.sim.render import (
     RayHits,
     SurfaceProbe,
     bin_in_view,
-    cast_down,
     cast_pinhole,
     photoneo_like_intrinsics,
     random_camera,
     sensor_view,
     settled_scene_meshes,
 )
+from training.sim.truth import TRUTH_FILE
 
 SET_CODES = {"known": 1, "novel": 2}
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -142,7 +142,6 @@ def annotate_scene(
 ) -> AnnotatedScene:
     """Render the settled parts in the bin from one camera and annotate the scene."""
     start = time.perf_counter()
-    L, W, H = config.bin_size_m
     view, hits, meshes, mesh_part = render_settled(
         parts, settled, T_world_bin, T_world_camera, config, rng, noise
     )
@@ -160,15 +159,14 @@ def annotate_scene(
         status,
         ee.suction,
     )
-    padded = HeightmapGrid(L, W, config.heightmap_resolution_m, margin_m=0.03)
-    top, ids = cast_down(meshes, T_world_bin, padded, H + 0.3, threads=1)
-    part_map = np.append(mesh_part, -1)[ids]
-    bin_top = BinTop(top, part_map, padded, probe)
-    lines = gripper_lines(bin_top, status, ee.gripper, rng)
+    top = bin_top(
+        meshes, mesh_part, T_world_bin, config.bin_size_m, config.heightmap_resolution_m, probe
+    )
+    lines = gripper_lines(top, status, ee.gripper, rng)
     done = time.perf_counter()
     part_image = np.append(mesh_part, -1)[hits.mesh_ids]
     return AnnotatedScene(
-        view, hits, mask, part_image, lines, status, bin_top, rendered - start, done - rendered
+        view, hits, mask, part_image, lines, status, top, rendered - start, done - rendered
     )
 
 
@@ -259,7 +257,7 @@ def write_generated(
         "settled": settled.settled,
         "sim_time_s": round(settled.sim_time_s, 3),
     }
-    (folder / "truth.json").write_text(json.dumps(truth) + "\n")
+    (folder / TRUTH_FILE).write_text(json.dumps(truth) + "\n")
     write_labels(folder, spec, annotated.lines)  # last: its presence marks the scene complete
 
 

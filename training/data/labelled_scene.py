@@ -39,6 +39,7 @@ from training.data.annotation_tools import (
     read_via_lines,
     via_export,
 )
+from training.data.dense_labels import dense_gripper_labels
 from training.data.labels_3d import (
     GripperLine,
     gripper_point_labels,
@@ -47,6 +48,7 @@ from training.data.labels_3d import (
     suction_point_labels,
     view_point_values,
 )
+from training.sim.truth import TRUTH_FILE, SceneTruth
 
 LABELS_FILE = "labels.json"
 PART_IMAGE = "view.parts.png"
@@ -142,6 +144,9 @@ class PointLabels:
     off_part: np.ndarray | None
     """(N,) bool: the point shows no part (container, floor, ground); None without part
     images."""
+    gripper_dense: np.ndarray | None = None
+    """(16, N) uint8: `gripper` with every point on top of a part judged at every angle
+    (training.data.dense_labels); generated scenes under whole-scene labels only."""
 
 
 def read_labels_spec(folder: str | Path) -> LabelsSpec:
@@ -187,7 +192,7 @@ def point_labels(
     from the pipeline's bin frame to the world and into the frame the annotation was made in;
     points no view with a part image sees count as parts (left as annotated)."""
     points_world = transform_points(result.T_world_bin, result.points_bin.astype(np.float64))
-    suction = gripper = off_part = None
+    suction = gripper = off_part = gripper_dense = None
     if labelled.suction_masks:
         suction = suction_point_labels(points_world, labelled.scene.views, labelled.suction_masks)
     if labelled.spec.gripper:
@@ -205,7 +210,23 @@ def point_labels(
                 suction[off_part] = BAD
             if gripper is not None:
                 gripper[:, off_part] = BAD
-    return PointLabels(suction, gripper, off_part)
+                gripper_dense = _dense(labelled, points_world, part >= 0, gripper)
+    return PointLabels(suction, gripper, off_part, gripper_dense)
+
+
+def _dense(
+    labelled: LabelledScene, points_world: np.ndarray, on_part: np.ndarray, gripper: np.ndarray
+) -> np.ndarray | None:
+    """The scene's gripper labels with the truth's verdict at every point it judges; None for a
+    scene without the simulator's truth (a user's)."""
+    if not (labelled.folder / TRUTH_FILE).exists():
+        return None
+    end_effectors = labelled.spec.end_effectors or EndEffectorConfig()
+    truth = SceneTruth.from_folder(labelled.folder)
+    verdicts, judged = dense_gripper_labels(points_world, on_part, truth, end_effectors.gripper)
+    dense = gripper.copy()
+    dense[:, judged] = verdicts[:, judged]
+    return dense
 
 
 def write_part_image(path: Path, part_index: np.ndarray) -> None:

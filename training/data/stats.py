@@ -10,6 +10,7 @@ import numpy as np
 from training.data.annotation_tools import BAD, GOOD, NEUTRAL
 from training.data.dataset import scene_folders
 from training.data.labelled_scene import load_labelled_scene
+from training.sim.truth import TRUTH_FILE
 
 
 def dataset_stats(root: Path) -> dict:
@@ -19,7 +20,7 @@ def dataset_stats(root: Path) -> dict:
     for folder, split in scene_folders(root):
         splits[split] = splits.get(split, 0) + 1
         labelled = load_labelled_scene(folder)
-        truth = folder / "truth.json"
+        truth = folder / TRUTH_FILE
         if truth.exists():
             parts.append(len(json.loads(truth.read_text())["parts"]))
         for mask in labelled.suction_masks.values():

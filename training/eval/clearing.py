@@ -25,9 +25,10 @@ from training.data.generate import (
     part_status,
     render_settled,
 )
-from training.eval.pick_judge import CAUSES, JudgeRules, SceneTruth, judge_grasp
+from training.eval.pick_judge import CAUSES, JudgeRules, judge_grasp
 from training.progress import Progress
 from training.sim.physics import PhysicsConfig, drop
+from training.sim.truth import SceneTruth
 
 MAX_FAILURES_IN_A_ROW = 5
 """A bin counts as given up after this many failed attempts in a row (the issue's rule)."""

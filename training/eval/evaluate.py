@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +22,7 @@ from training.data.cache import CachedScene, cached_scenes
 from training.data.dataset import folders_by_split
 from training.data.labelled_scene import LabelMode
 from training.eval.precision import Precision, mean_std
+from training.gcn.train_config import GripperLabels
 from training.progress import Progress
 
 Scorer = Callable[[CachedScene, np.ndarray], np.ndarray]
@@ -140,10 +141,11 @@ def evaluate_on_splits(
     num_points: int,
     workers: int = 1,
     labels: LabelMode = "scene",
+    gripper_labels: GripperLabels = "lines",
 ) -> dict[str, dict]:
-    """`evaluate` of a method on each split of a dataset folder against `labels`, its scenes
-    preprocessed (once, cached under DATA/cache) with the method's preprocessing; each with
-    its seconds and the label mode."""
+    """`evaluate` of a method on each split of a dataset folder against `labels` (and, for
+    the gripper, the lines or the dense labels), its scenes preprocessed (once, cached under
+    DATA/cache) with the method's preprocessing; each with its seconds and the label mode."""
     by_split = folders_by_split(data)
     figures = {}
     for split in splits:
@@ -151,8 +153,17 @@ def evaluate_on_splits(
             raise GraspdError(f"{data}: no {split} scenes")
         pipeline = PipelineConfig(preprocess=method.preprocess)
         scenes = cached_scenes(by_split[split], data / "cache", pipeline, workers, labels)
+        if method.effector == "gripper" and gripper_labels == "dense":
+            scenes = [with_dense_gripper_labels(scene) for scene in scenes]
         start = time.perf_counter()
         figures[split] = evaluate(scenes, method.effector, method.scorer, runs, num_points)
         figures[split]["seconds"] = time.perf_counter() - start
         figures[split]["labels"] = labels
     return figures
+
+
+def with_dense_gripper_labels(scene: CachedScene) -> CachedScene:
+    """The scene scored against its dense gripper labels (a generated scene's)."""
+    if scene.gripper_dense is None:
+        raise GraspdError(f"{scene.name}: no dense gripper labels (not a generated scene)")
+    return replace(scene, gripper=scene.gripper_dense)

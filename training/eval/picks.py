@@ -22,9 +22,10 @@ from service.grasping.detector import pose_matrix
 from service.grasping.drawing import draw_grasps, project
 from service.grasping.grasp_geometry import GraspPose
 from training.data.dataset import EVAL_SPLITS, dataset_end_effectors, folders_by_split
-from training.eval.pick_judge import CAUSES, JudgeRules, SceneTruth, judge_grasp
+from training.eval.pick_judge import CAUSES, JudgeRules, judge_grasp
 from training.eval.precision import wilson
 from training.progress import Progress
+from training.sim.truth import SceneTruth
 
 TOP_K = 5
 """Grasps judged per end effector and scene."""

@@ -19,7 +19,8 @@ def markdown(results: dict) -> str:
     with its denominators, then the precision curve."""
     labels = results.get("labels", "scene")
     lines = [
-        f"Method: {results['method']}; labels: {labels} ({LABEL_MODES[labels]}); "
+        f"Method: {results['method']}; labels: {labels} ({LABEL_MODES[labels]}); gripper "
+        f"labels: {results.get('gripper_labels', 'lines')}; "
         f"{results['runs']} runs of {results['points']} sampled points per scene; precision "
         "pooled over each split, mean ± std over runs; [95 % Wilson interval].",
         "",

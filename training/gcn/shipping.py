@@ -50,6 +50,14 @@ def deviations(config: TrainConfig, model_variant: str) -> list[str]:
         out.append("fast variant: one dilated xyz k-NN graph shared by all layers")
     if config.head == "multi-angle":
         out.append("multi-angle head: one pass predicts all 16 angles (paper: 16 passes)")
+    if config.labels == "scene":
+        out.append("whole-scene labels: container, floor and outside are bad (paper: neutral)")
+    if config.gripper_labels == "dense":
+        out.append("dense gripper labels: every point on top of a part judged at every angle "
+                   "on the generated scene's truth (paper: annotated lines)")  # fmt: skip
+    if config.class_weights == "balanced":
+        out.append("class-balanced loss: good and bad points weigh the same in total "
+                   "(paper: unweighted)")  # fmt: skip
     return out
 
 

@@ -16,6 +16,11 @@ GripperHead = Literal["per-rotation", "multi-angle"]
 """Gripper outputs: one pass per rotated cloud (the paper), or all 16 angles in one pass."""
 Schedule = Literal["step", "cosine"]
 """Learning-rate schedules: the paper's step decay, or warm-up and cosine over --steps."""
+GripperLabels = Literal["lines", "dense"]
+"""What the gripper learns from: the annotated lines, or every point on top of a part judged
+(training.data.dense_labels; generated scenes only)."""
+ClassWeights = Literal["none", "balanced"]
+"""The loss's class weights: equal, or good and bad points weighing the same in total."""
 
 
 class TrainConfig(BaseModel):
@@ -73,15 +78,31 @@ class TrainConfig(BaseModel):
         description="scene: the container, floor and background are bad for both end "
         "effectors; paper: they are neutral (the paper's labels)",
     )
+    gripper_labels: GripperLabels = Field(
+        "lines",
+        description="gripper: lines = the annotated lines (and whole-scene labels); dense = "
+        "every point on top of a part with the annotator's verdict at every angle, judged on "
+        "the generated scene's truth (and validated on them)",
+    )
+    class_weights: ClassWeights = Field(
+        "none",
+        description="loss: none = every labelled point the same; balanced = each class "
+        "weighted by the inverse of its share of the training split's labelled points (good "
+        "points are ~3 % of suction and <1 % of gripper labels)",
+    )
     preprocess: PreprocessConfig = Field(
         default_factory=PreprocessConfig,
         description="the preprocessing of the training clouds; recorded in the model card",
     )
 
     @model_validator(mode="after")
-    def _head_is_for_the_gripper(self) -> TrainConfig:
+    def _gripper_options_are_for_the_gripper(self) -> TrainConfig:
         if self.effector == "suction" and self.head != "per-rotation":
             raise ValueError("head: multi-angle is a gripper head; suction has one output")
+        if self.effector == "suction" and self.gripper_labels != "lines":
+            raise ValueError("gripper-labels: dense is for the gripper; suction labels are dense")
+        if self.gripper_labels == "dense" and self.labels != "scene":
+            raise ValueError("gripper-labels: dense needs --labels scene (the whole-scene truth)")
         return self
 
     def batch_size(self) -> int:

@@ -10,6 +10,7 @@ import json
 import math
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -87,14 +88,48 @@ def training_batch(
         else:
             k = int(rng.integers(GRIPPER_ANGLES))
             x = features(scene, sample, "gripper", k, 0.0)
+            labels = gripper_training_labels(scene, config)
             if config.head == "multi-angle":
                 shifted = (np.arange(GRIPPER_ANGLES) + k) % GRIPPER_ANGLES
-                y = scene.gripper[shifted][:, sample].T
+                y = labels[shifted][:, sample].T
             else:
-                y = scene.gripper[k, sample]
+                y = labels[k, sample]
         xs.append(x)
         ys.append(to_model_classes(y))
     return torch.from_numpy(np.stack(xs)), torch.from_numpy(np.stack(ys))
+
+
+def gripper_training_labels(scene: CachedScene, config: TrainConfig) -> np.ndarray:
+    """(16, N) the gripper classes the run learns from (--gripper-labels)."""
+    if config.gripper_labels == "dense":
+        if scene.gripper_dense is None:
+            raise ValueError(
+                f"{scene.name}: no dense gripper labels (not a generated scene with truth.json); "
+                "use --gripper-labels lines"
+            )
+        return scene.gripper_dense
+    return scene.gripper
+
+
+def class_weights(scenes: list[CachedScene], config: TrainConfig) -> torch.Tensor | None:
+    """(3,) loss weights per output channel (--class-weights balanced: good and bad each
+    weigh half of the training split's labelled points; neutral never counts), or None."""
+    if config.class_weights == "none":
+        return None
+    counts = np.zeros(3)
+    for scene in scenes:
+        labels = (
+            scene.suction
+            if config.effector == "suction"
+            else gripper_training_labels(scene, config)
+        )
+        counts += np.bincount(to_model_classes(labels).ravel(), minlength=3)
+    labelled = counts[MODEL_GOOD] + counts[MODEL_BAD]
+    if counts[MODEL_GOOD] == 0 or counts[MODEL_BAD] == 0:
+        raise ValueError("class-weights: balanced needs good and bad points in the train split")
+    weights = np.zeros(3)
+    weights[[MODEL_GOOD, MODEL_BAD]] = labelled / (2 * counts[[MODEL_GOOD, MODEL_BAD]])
+    return torch.tensor(weights, dtype=torch.float32)
 
 
 PHASES = ("batch", "knn", "forward", "backward", "optimiser")
@@ -160,6 +195,12 @@ def train(data: Path, out: Path, config: TrainConfig, workers: int = 1) -> dict:
         if config.validate_every
         else []
     )
+    if config.effector == "gripper":
+        for scene in scenes:
+            gripper_training_labels(scene, config)  # refuses before training, not at a step
+        val_scenes = [  # scored on the labels it learns from: dense ones count 7-17x the events
+            replace(scene, gripper=gripper_training_labels(scene, config)) for scene in val_scenes
+        ]
     torch.manual_seed(config.seed)
     model = make_model(config)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.lr, betas=(config.beta1, 0.999))
@@ -178,7 +219,8 @@ def train(data: Path, out: Path, config: TrainConfig, workers: int = 1) -> dict:
         step, elapsed = state["step"], state["elapsed_s"]
         validation_s, best = state.get("validation_s", 0.0), state.get("best")
     (out / "config.json").write_text(config.model_dump_json(indent=2) + "\n")
-    loss_fn = torch.nn.CrossEntropyLoss(ignore_index=MODEL_NEUTRAL)
+    weights = class_weights(scenes, config)
+    loss_fn = torch.nn.CrossEntropyLoss(weight=weights, ignore_index=MODEL_NEUTRAL)
     new_log = not (out / METRICS).exists()
     log = (out / METRICS).open("a", newline="")
     writer = csv.writer(log)
@@ -230,6 +272,7 @@ def train(data: Path, out: Path, config: TrainConfig, workers: int = 1) -> dict:
     if last:
         last.update(
             stopped=stopped,
+            class_weights=None if weights is None else [round(float(w), 4) for w in weights],
             validation_s=round(validation_s, 2),
             best=best,
             hardware=hardware(),
@@ -313,9 +356,11 @@ def _identity(config: dict) -> dict:
 
 def load_model(run: Path) -> tuple[DeepGCN, TrainConfig]:
     """The trained network of a run folder, in eval mode: its best validated weights
-    (best.pt) when it was validated, else its last."""
+    (best.pt) when it was validated, else its last; or of one weights file of a run
+    (RUN/checkpoint.pt: the last step's, whether or not it was validated)."""
     best = run / BEST
-    state = torch.load(best if best.exists() else run / CHECKPOINT, weights_only=False)
+    path = run if run.is_file() else best if best.exists() else run / CHECKPOINT
+    state = torch.load(path, weights_only=False)
     config = TrainConfig.model_validate(state["config"])
     model = make_model(config)
     model.load_state_dict(state["model"])
