@@ -41,6 +41,7 @@ def add_settings_flags(
         env = env_name(settings, name)
         shown = _shown(field.default)
         text = f"{field.description or name} (env {env}; default {shown})"
+        text = text.replace("%", "%%")  # argparse expands % in help: a description's are literal
         if field.annotation is bool:
             parser.add_argument(
                 flag_name(name), dest=name, action=argparse.BooleanOptionalAction, help=text
