@@ -9,13 +9,32 @@ import numpy as np
 import pytest
 import torch
 
+from service.core.config import PipelineConfig
+from service.core.geometry import invert, transform_points
+from service.core.scene import load_scene
 from service.grasping.gripper_angles import GRIPPER_ANGLES, closing_direction
 from service.perception.heightmap import HeightmapGrid, heightmap
 from training.data.annotation_tools import GOOD, PixelLine
+from training.data.cache import cached_scenes
 from training.data.dataset import folders_by_split
+from training.data.labelled_scene import read_labels_spec
+from training.eval.fcn_at_points import gripper_maps_at_points, suction_map_at_points
 from training.eval.precision import Precision, mean_std
-from training.fcn.fcn_inputs import gripper_heightmap, line_labels, turn
-from training.fcn.train_fcn import FcnConfig, evaluate_fcn, load_fcn, suction_scores, train_fcn
+from training.fcn.fcn_inputs import (
+    gripper_heightmap,
+    gripper_rotation,
+    line_labels,
+    suction_image,
+    turn,
+)
+from training.fcn.train_fcn import (
+    FcnConfig,
+    evaluate_fcn,
+    gripper_angle_maps,
+    load_fcn,
+    suction_scores,
+    train_fcn,
+)
 from training.fcn.two_stream_fcn import TwoStreamFCN
 
 pytestmark = pytest.mark.slow
@@ -118,3 +137,54 @@ def test_verdicts_name_the_winner_and_the_margin():
     assert "Best GCN vs FCN: +15.0 points" in lines[0] and "1.7 points" in lines[0]
     assert "FCN ResNet-18 leads on top-1 with 0.500, 10.0 points ahead of GCN fast" in lines[1]
     assert "FCN generalizes better" in lines[1]
+
+
+def test_a_budget_stops_fcn_training_before_its_steps(tiny_dataset, tmp_path):
+    config = FcnConfig(effector="suction", steps=50, scale=0.25, budget_minutes=1e-5)
+    summary = train_fcn(config, folders_by_split(tiny_dataset)["train"], tmp_path / "fcn")
+    assert summary["steps"] == 1 and summary["stopped"] == "budget"
+    assert (tmp_path / "fcn" / "fcn.pt").exists()
+
+
+def _paper_labelled(tiny_dataset, tmp_path):
+    folder = folders_by_split(tiny_dataset)["test1"][0]
+    (scene,) = cached_scenes([folder], tmp_path / "cache", PipelineConfig(), labels="paper")
+    points_world = transform_points(scene.T_world_bin, scene.points_bin.astype(np.float64))
+    return folder, scene, points_world
+
+
+def test_a_perfect_suction_map_read_at_the_points_gives_their_labels(tiny_dataset, tmp_path):
+    """The FCN's map of view 0 at the GCN's points: a map that is 1 exactly on the mask's good
+    pixels must give 1 exactly on the points labelled good (the cache's localized bin frame
+    taken back to the world)."""
+    folder, scene, points_world = _paper_labelled(tiny_dataset, tmp_path)
+    mask = suction_image(folder).labels
+    scores = suction_map_at_points(
+        (mask == GOOD).astype(np.float32), load_scene(folder).views, points_world
+    )
+    assert (scene.suction == GOOD).sum() > 20
+    np.testing.assert_array_equal(scores == 1.0, scene.suction == GOOD)
+
+
+def test_a_perfect_gripper_fcn_read_at_the_points_agrees_with_their_labels(tiny_dataset, tmp_path):
+    """A network that outputs each rotation's turned labels exactly, turned back and read at
+    the points in the annotation's bin frame, finds the points the lines label good at their
+    angle, and far fewer at the neighbouring angle."""
+    folder, scene, points_world = _paper_labelled(tiny_dataset, tmp_path)
+    heightmap = gripper_heightmap(folder)
+    turned = torch.stack([gripper_rotation(heightmap, k)[2] for k in range(GRIPPER_ANGLES)])
+    logits = torch.stack([torch.zeros_like(turned, dtype=torch.float32)] * 3, dim=1)
+    logits[:, GOOD] = 20.0 * (turned == GOOD)
+
+    def perfect(color, height):
+        return logits
+
+    maps = gripper_angle_maps(perfect, heightmap)
+    spec = read_labels_spec(folder).gripper
+    points = transform_points(invert(np.asarray(spec.T_world_bin)), points_world)
+    scores = gripper_maps_at_points(maps, heightmap.inside, spec.grid, points)
+    good = scene.gripper == GOOD
+    assert good.sum() > 50
+    assert np.mean(scores[good] > 0.5) > 0.9
+    shifted = np.roll(scores, 1, axis=0)
+    assert np.mean(shifted[good] > 0.5) < 0.5 * np.mean(scores[good] > 0.5)

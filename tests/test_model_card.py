@@ -152,6 +152,10 @@ def test_the_papers_benchmark_runs_on_the_papers_labels_and_says_so(tmp_path, bo
     figures = json.loads((out / "gcn-vs-fcn.json").read_text())
     gcn = next(m for n, m in figures["methods"]["suction"].items() if n.startswith("GCN"))
     assert gcn["test1"]["labels"] == "paper" and "its ONNX file" in gcn["unit"]
+    fcn = {n: m for n, m in figures["methods"]["suction"].items() if n.startswith("FCN")}
+    assert sorted(fcn) == ["FCN ResNet-18, at the sampled points", "FCN ResNet-18, its pixels"]
+    points = fcn["FCN ResNet-18, at the sampled points"]
+    assert points["test1"]["labels"] == "paper" and points["unit"].startswith("points (256")
 
 
 def test_a_cuda_session_that_fell_back_to_the_cpu_is_refused_only_when_cuda_was_demanded():

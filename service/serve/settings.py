@@ -45,8 +45,8 @@ class ServerSettings(BaseSettings):
     gripper_scorer: ScorerPolicy = Field(
         "baseline",
         description="as --suction-scorer; baseline by default: the shipped gripper network "
-        "finds no gripper grasp on one of the two real scenes, where the baseline does, and "
-        "costs 50-60 ms more a request, for a lead on generated scenes within the intervals "
+        "picks more often on known parts but less on novel ones, finds no gripper grasp on one "
+        "of the two real scenes where the baseline does, and costs 50-60 ms more a request "
         "(docs/picks.md)",
     )
     num_points: int | None = Field(

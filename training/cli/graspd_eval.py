@@ -30,8 +30,9 @@ def _precision_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "precision",
         help="a method's top-1 and top-p %% precision on Test 1 and Test 2",
-        description="Evaluate grasp scoring as the paper does (Sec. 3.4): top-1 and top-1 %% "
-        "precision (99th percentile) and the precision over the best p %% of points, pooled "
+        description="Evaluate grasp scoring as the paper does (Sec. 3.4): top-1 and top-1 % "
+        "precision (exactly the best ceil(1 % x N) points, ties broken at random) and the "
+        "precision over the best p % of points, each with its denominator, pooled "
         "over a test split, mean +- std over runs with different point samplings. Scenes are "
         "preprocessed by the service's pipeline once and cached under DATA/cache.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
@@ -183,16 +184,24 @@ def _benchmark_parser(sub: argparse._SubParsersAction) -> None:
         metavar=("SUCTION", "GRIPPER"),
         help="FCN training steps when its run folder holds none (paper: 5000 and 20000)",
     )
+    p.add_argument(
+        "--fcn-budget-minutes",
+        type=float,
+        default=None,
+        help="stop each FCN's training after this many minutes (to compare with a GCN trained "
+        "for the same wall time); the steps still cap it",
+    )
     p.add_argument("--runs", type=int, default=5, help="samplings for the baseline")
     p.add_argument(
         "--points", type=int, default=DEFAULT_NUM_POINTS, help="points sampled for the baseline"
     )
     p.add_argument(
         "--labels",
-        choices=["paper"],
+        choices=sorted(LABEL_MODES),
         default="paper",
-        help="the paper's labels (only what annotators marked on parts counts): the benchmark "
-        "reproduces the paper, and the FCN's 2D annotations have no other mode",
+        help="per-point labels (the default reproduces the paper; the FCN's pixel figures "
+        "always read its 2D annotations): "
+        + "; ".join(f"{k}: {v}" for k, v in LABEL_MODES.items()),
     )
     p.add_argument("--out", type=Path, default=Path("docs"), help="folder of the report")
     p.set_defaults(run=_run_benchmark)
@@ -207,6 +216,7 @@ def _run_benchmark(args: argparse.Namespace) -> int:
         fcn=args.fcn,
         fcn_depth=args.fcn_depth,
         fcn_steps=tuple(args.fcn_steps),
+        fcn_budget_minutes=args.fcn_budget_minutes,
         runs=args.runs,
         points=args.points,
         out=args.out,
@@ -223,7 +233,7 @@ def _picks_parser(sub: argparse._SubParsersAction) -> None:
         description="Send each scene of the splits to a running graspd server (HTTP or gRPC), "
         "judge its top-5 grasps per end effector with the pick judge (the annotator's physical "
         "rules plus the approach, then a 10 cm lift in MuJoCo), and write OUT/picks.json and "
-        "OUT/picks.md: top-1 success with a 95 %% Wilson interval, top-5 success, refusals and "
+        "OUT/picks.md: top-1 success with a 95 % Wilson interval, top-5 success, refusals and "
         "failure causes; and worst-EFFECTOR.jpg, the most confident failures. The scorer is the "
         "server's: graspd serve --models models for the networks, --suction-scorer baseline for "
         "the non-learned one, --suction-scorer random --gripper-scorer random for the control.",

@@ -16,7 +16,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Export a graspd-train run to ONNX (opset 18, dynamic point count, weight "
         "matrices stored as float16 to halve the file), score "
         "the ONNX file with onnxruntime on Test 1 and Test 2 as the paper does (top-1, "
-        "top-1 %%, mean +- std over runs), and write OUT/NAME.onnx with its model card "
+        "top-1 %, mean +- std over runs), and write OUT/NAME.onnx with its model card "
         "OUT/NAME.json (which pins the file and the preprocessing the run trained on); the "
         "table and plots go to --report.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,

@@ -32,6 +32,8 @@ class CachedScene:
     normals_bin: np.ndarray
     """(N, 3) float32."""
     bin_size_m: tuple[float, float, float]
+    T_world_bin: np.ndarray
+    """(4, 4) float64: the bin frame the service localized, in the world."""
     suction: np.ndarray | None
     """(N,) uint8 classes."""
     gripper: np.ndarray | None
@@ -85,6 +87,7 @@ def build(folder: Path, path: Path, config: PipelineConfig, labels: LabelMode) -
         "colors": result.colors,
         "normals_bin": result.normals_bin,
         "bin_size_m": np.array(result.bin_size_m),
+        "T_world_bin": result.T_world_bin,
     }
     if suction is not None:
         arrays["suction"] = suction
@@ -108,6 +111,7 @@ def load(folder: Path, path: Path) -> CachedScene:
             colors=z["colors"],
             normals_bin=z["normals_bin"],
             bin_size_m=tuple(float(v) for v in z["bin_size_m"]),
+            T_world_bin=z["T_world_bin"],
             suction=z.get("suction"),
             gripper=z.get("gripper"),
             gripper_dense=z.get("gripper_dense"),

@@ -1,10 +1,12 @@
 """The paper's benchmark (`graspd-eval benchmark`), reproducible by one command. For each end
 effector and test set: the non-learned baseline, the GCNs (their ONNX files through
-onnxruntime, from their model cards) and the two-stream FCN (trained here unless its run folder
-already holds one), with the same metric code and the paper's labels (only what annotators
-marked on parts counts: the FCN reads the paper's 2D annotations); then OUT/gcn-vs-fcn.md with
-the tables, the precision curves, example overlays and who wins by how much, next to the
-paper's claim."""
+onnxruntime, from their model cards) and the two-stream FCN (trained unless its run folder
+already holds one, for a number of steps or a wall-time budget), with the same metric code.
+The FCN is scored twice, each labelled: on its own pixels against its 2D annotations (the
+paper's way), and read at the points the GCN and the baseline rank, against the same per-point
+labels (`training.eval.fcn_at_points`: the same candidates). Then OUT/gcn-vs-fcn.md with the
+tables, the precision curves, example overlays and who wins by how much, next to the paper's
+claim."""
 
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ from training.data.dataset import SPLIT_NAMES, dataset_end_effectors, folders_by
 from training.data.labelled_scene import LABEL_MODES, load_labelled_scene
 from training.eval.charts import line_chart
 from training.eval.evaluate import baseline_method, card_method, evaluate_on_splits
+from training.eval.fcn_at_points import fcn_point_method
 from training.eval.precision import TOP_PERCENT
 from training.fcn.train_fcn import (
     FcnConfig,
@@ -53,13 +56,18 @@ class BenchmarkConfig:
     fcn: Path
     fcn_depth: int
     fcn_steps: tuple[int, int]
+    fcn_budget_minutes: float | None
     runs: int
     points: int
     out: Path
     labels: str = "paper"
-    """The paper's benchmark scores against the paper's labels (the only mode the FCN's 2D
-    annotations have)."""
+    """The per-point labels (the FCN's pixel figures always read its 2D annotations, the
+    paper's labels)."""
 
+
+FCN_PIXELS = "its pixels"
+FCN_POINTS = "at the sampled points"
+"""The FCN's two rows: scored on every pixel, and read at the points the others rank."""
 
 REPORT = "gcn-vs-fcn"
 """Stem of the report's files: OUT/gcn-vs-fcn.md, .json and OUT/img/gcn-vs-fcn-*."""
@@ -74,21 +82,42 @@ def run_benchmark(args: BenchmarkConfig) -> Path:
         methods = results["methods"].setdefault(effector, {})
         run_dir = args.fcn / f"{effector}-r{args.fcn_depth}"
         if not (run_dir / "fcn.pt").exists():
-            train_fcn(
-                FcnConfig(effector=effector, depth=args.fcn_depth, steps=steps),
-                by_split["train"],
-                run_dir,
+            config = FcnConfig(
+                effector=effector,
+                depth=args.fcn_depth,
+                steps=steps,
+                budget_minutes=args.fcn_budget_minutes,
             )
+            train_fcn(config, by_split["train"], run_dir)
         summary = json.loads((run_dir / "summary.json").read_text())
-        methods[f"FCN ResNet-{args.fcn_depth}"] = {
-            "unit": "pixels",
-            "training": {
-                "steps": summary["config"]["steps"],
-                "scale": summary["config"]["scale"],
-                "wall_time_s": summary["wall_time_s"],
-                "hardware": summary["hardware"],
-            },
+        training = {
+            "steps": summary["steps"],
+            "stopped": summary["stopped"],
+            "budget_minutes": summary["config"]["budget_minutes"],
+            "scale": summary["config"]["scale"],
+            "wall_time_s": summary["wall_time_s"],
+            "hardware": summary["hardware"],
+        }
+        fcn = f"FCN ResNet-{args.fcn_depth}"
+        methods[f"{fcn}, {FCN_PIXELS}"] = {
+            "unit": "pixels (all of its image; its 2D annotations, the paper's labels)",
+            "training": training,
             **{s: evaluate_fcn(run_dir, by_split[s]) for s in SPLIT_NAMES},
+        }
+        cards = [c for c in map(load_card, args.gcn) if c.effector == effector]
+        preprocessing = cards[0].preprocessing if cards else None
+        folders = [f for s in SPLIT_NAMES for f in by_split[s]]
+        methods[f"{fcn}, {FCN_POINTS}"] = {
+            "unit": f"points ({args.points} sampled, {args.runs} runs, its maps read at them)",
+            "training": training,
+            **evaluate_on_splits(
+                args.data,
+                fcn_point_method(run_dir, folders, preprocessing),
+                list(SPLIT_NAMES),
+                args.runs,
+                args.points,
+                labels=args.labels,
+            ),
         }
         for path in args.gcn:
             card = load_card(path)
@@ -159,7 +188,7 @@ def verdicts(results: dict) -> list[str]:
             ranked = sorted(top1, key=lambda m: -top1[m])
             best, second = ranked[0], ranked[1]
             gcn = max((m for m in top1 if m.startswith("GCN")), key=lambda m: top1[m], default=None)
-            fcn = next((m for m in top1 if m.startswith("FCN")), None)
+            fcn = next((m for m in top1 if m.endswith(FCN_POINTS)), None)
             text += (
                 f"{best} leads on top-1 with {top1[best]:.3f}, "
                 f"{100 * (top1[best] - top1[second]):.1f} points ahead of {second}."
@@ -167,7 +196,8 @@ def verdicts(results: dict) -> list[str]:
             if gcn is not None and fcn is not None:
                 gap = 100 * (top1[gcn] - top1[fcn])
                 text += (
-                    f" Best GCN vs FCN: {gap:+.1f} points. Paper: {PAPER_CLAIM[(effector, split)]}."
+                    f" Best GCN vs FCN on the same points: {gap:+.1f} points. Paper: "
+                    f"{PAPER_CLAIM[(effector, split)]}."
                 )
             lines.append(text)
     return lines
@@ -179,7 +209,13 @@ def report(results: dict, example: str, args: BenchmarkConfig) -> str:
         "",
         f"Reproduce (from the repository's folder): `graspd-eval benchmark --data "
         f"{_relative(args.data)} --fcn {_relative(args.fcn)} --fcn-steps "
-        f"{args.fcn_steps[0]} {args.fcn_steps[1]} --fcn-depth {args.fcn_depth} --gcn "
+        f"{args.fcn_steps[0]} {args.fcn_steps[1]} "
+        + (
+            ""
+            if args.fcn_budget_minutes is None
+            else f"--fcn-budget-minutes {args.fcn_budget_minutes:g} "
+        )
+        + f"--fcn-depth {args.fcn_depth} --gcn "
         + " ".join(_relative(c) for c in args.gcn)
         + f" --runs {args.runs} --points {args.points} --labels {args.labels} --out "
         f"{_relative(args.out)}` (the FCN runs are reused when their folders exist; the GCNs "
@@ -204,8 +240,15 @@ def report(results: dict, example: str, args: BenchmarkConfig) -> str:
         "",
         f"- All on this machine ({results['hardware']}, no GPU). FCN: SGD, learning rate "
         "0.001 constant, momentum 0.99, batch 1 (suction) / 2 (gripper), neutral pixels at "
-        f"zero loss, as the paper; but {fcn['suction']['training']['steps']} suction and "
-        f"{fcn['gripper']['training']['steps']} gripper steps instead of 5000 and 20000.",
+        f"zero loss, as the paper; but {_trained(fcn['suction']['training'])} (suction) and "
+        f"{_trained(fcn['gripper']['training'])} (gripper) instead of 5000 and 20000 steps.",
+        "- The FCN twice: *its pixels* scores every pixel of its own input against its 2D "
+        "annotations (the paper's way, always the paper's labels); *at the sampled points* "
+        "reads its score maps at the very points the GCN and the baseline rank (suction: the "
+        "pixel each point projects to in the camera image, where the depth agrees; gripper: "
+        "the point's pixel of the annotation heightmap, each angle's map turned back), "
+        "scored against the same per-point labels. The verdicts compare the GCN with the "
+        "second: the same candidates, the same labels.",
         f"- Trunks: ResNet-{args.fcn_depth} in plain torch (torchvision would need torch "
         "2.14.1, a 5.5 GB CUDA build, beside the 2.13.0 CPU wheel the GCNs use), initialized "
         "from scratch (He init): no pretrained weights can be downloaded here, while Zeng et "
@@ -329,6 +372,14 @@ def _dots(image: np.ndarray, uv: np.ndarray, scores: np.ndarray) -> None:
     for (u, v), s in zip(np.rint(uv).astype(int), np.clip(scores, 0, 1), strict=True):
         if 1 <= u < w - 1 and 1 <= v < h - 1:
             image[v - 1 : v + 2, u - 1 : u + 2] = [255 * s, 255 * s**2, 40]
+
+
+def _trained(training: dict) -> str:
+    """How long an FCN trained: its steps, and the budget that stopped it."""
+    text = f"{training['steps']} steps"
+    if training["stopped"] == "budget":
+        text += f" (stopped by its {training['budget_minutes']:g}-minute budget)"
+    return text
 
 
 def _pm(stat: dict) -> str:

@@ -19,7 +19,13 @@ from service.core.version import cpu_model
 from service.grasping.gripper_angles import GRIPPER_ANGLES
 from training.data.annotation_tools import BAD, GOOD
 from training.eval.precision import Precision, mean_std
-from training.fcn.fcn_inputs import gripper_heightmap, gripper_rotation, suction_image, turn
+from training.fcn.fcn_inputs import (
+    GripperHeightmap,
+    gripper_heightmap,
+    gripper_rotation,
+    suction_image,
+    turn,
+)
 from training.fcn.two_stream_fcn import TwoStreamFCN, parameters
 from training.progress import Progress
 
@@ -34,6 +40,9 @@ class FcnConfig(BaseModel):
     effector: Literal["suction", "gripper"]
     depth: Literal[18, 50, 101] = Field(18, description="ResNet trunk depth (paper: 101)")
     steps: int = Field(5000, ge=1, description="paper: 5000 suction, 20000 gripper")
+    budget_minutes: float | None = Field(
+        None, gt=0, description="stop once training has run this long, before --steps"
+    )
     lr: float = Field(0.001, gt=0)
     momentum: float = Field(0.99, ge=0, lt=1)
     batch: int | None = Field(None, ge=1, description="paper: 1 suction, 2 gripper")
@@ -87,8 +96,10 @@ def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
     model.train()
     losses = []
     start = time.perf_counter()
+    budget_s = None if config.budget_minutes is None else 60 * config.budget_minutes
     progress = Progress(config.steps, f"FCN {config.effector} steps")
-    for _ in range(config.steps):
+    steps = 0
+    while steps < config.steps and (budget_s is None or time.perf_counter() - start < budget_s):
         color, depth, target = _batch(config, folders, rng)
         logits = model(color, depth)
         if (target != IGNORE).any():
@@ -96,7 +107,8 @@ def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
-            losses.append(float(loss))
+            losses.append(float(loss.detach()))
+        steps += 1
         progress.step()
     progress.close()
     out.mkdir(parents=True, exist_ok=True)
@@ -104,6 +116,8 @@ def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
     summary = {
         "config": config.model_dump(),
         "parameters": parameters(model),
+        "steps": steps,
+        "stopped": "steps" if steps == config.steps else "budget",
         "losses": losses,
         "wall_time_s": time.perf_counter() - start,
         "hardware": f"{cpu_model()}, {torch.get_num_threads()} torch threads",
@@ -155,11 +169,17 @@ def gripper_scores(model: TwoStreamFCN, folder: Path) -> list[tuple[np.ndarray, 
 
 
 @torch.no_grad()
+def gripper_angle_maps(model: TwoStreamFCN, heightmap: GripperHeightmap) -> np.ndarray:
+    """(16, S, S) probability of good per closing angle on the padded heightmap itself (each
+    rotation's output turned back)."""
+    probs = F.softmax(model(*_all_rotations(heightmap)), dim=1)[:, GOOD : GOOD + 1]
+    return turn(probs, torch.arange(GRIPPER_ANGLES), back=True)[:, 0].numpy()
+
+
 def gripper_score_map(model: TwoStreamFCN, folder: Path) -> np.ndarray:
     """(rows, cols) best probability of good over the 16 angles on the heightmap itself."""
     heightmap = gripper_heightmap(folder)
-    probs = F.softmax(model(*_all_rotations(heightmap)), dim=1)[:, GOOD : GOOD + 1]
-    best = turn(probs, torch.arange(GRIPPER_ANGLES), back=True)[:, 0].amax(dim=0).numpy()
+    best = gripper_angle_maps(model, heightmap).max(axis=0)
     ys, xs = np.nonzero(heightmap.inside)
     return best[ys.min() : ys.max() + 1, xs.min() : xs.max() + 1]
 
