@@ -124,19 +124,24 @@ def _figures(top1: float) -> dict:
     return {"top1": stat, "top1_percent": stat, "curve": {"1": stat}, "scenes": 1}
 
 
-def test_verdicts_name_the_winner_and_the_margin():
+def test_verdicts_name_the_winner_and_compare_the_gcn_with_the_fcn_on_the_same_points():
     from training.eval.gcn_vs_fcn import verdicts
 
     methods = {
-        "FCN ResNet-18": {"test1": _figures(0.60), "test2": _figures(0.50)},
+        "FCN ResNet-18, its pixels": {"test1": _figures(0.70), "test2": _figures(0.45)},
+        "FCN ResNet-18, at the sampled points": {"test1": _figures(0.60), "test2": _figures(0.50)},
         "GCN fast": {"test1": _figures(0.75), "test2": _figures(0.40)},
         "non-learned baseline": {"test1": _figures(0.20), "test2": _figures(float("nan"))},
     }
     lines = verdicts({"methods": {"gripper": methods}})
-    assert "GCN fast leads on top-1 with 0.750, 15.0 points ahead of FCN ResNet-18" in lines[0]
-    assert "Best GCN vs FCN: +15.0 points" in lines[0] and "1.7 points" in lines[0]
-    assert "FCN ResNet-18 leads on top-1 with 0.500, 10.0 points ahead of GCN fast" in lines[1]
-    assert "FCN generalizes better" in lines[1]
+    assert (
+        "GCN fast leads on top-1 with 0.750, 5.0 points ahead of FCN ResNet-18, its pixels"
+        in (lines[0])
+    )
+    assert "Best GCN vs FCN on the same points: +15.0 points" in lines[0]
+    assert "1.7 points" in lines[0]
+    assert "FCN ResNet-18, at the sampled points leads on top-1 with 0.500" in lines[1]
+    assert "on the same points: -10.0 points" in lines[1] and "FCN generalizes better" in lines[1]
 
 
 def test_a_budget_stops_fcn_training_before_its_steps(tiny_dataset, tmp_path):

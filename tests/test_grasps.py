@@ -249,7 +249,7 @@ def test_candidates_measured_in_batches_give_the_grasps_of_one_batch(monkeypatch
     from service.grasping import detector as detector_module
 
     models = Path(__file__).resolve().parent.parent / "models"
-    detector = detector_module.Detector(models, {"suction": "auto", "gripper": "auto"})
+    detector = detector_module.Detector(models, {"suction": "auto", "gripper": "baseline"})
     request = load_request(sample_scene_dir())
     monkeypatch.setattr(detector_module, "CANDIDATE_BATCH", 3)  # many batches
     batched = detector.detect(request)
