@@ -78,6 +78,7 @@ def run_benchmark(args: BenchmarkConfig) -> Path:
     end_effectors = dataset_end_effectors(args.data)
     by_split = folders_by_split(args.data)
     results: dict = {"hardware": cpu_model(), "methods": {}}
+    cards = {path: load_card(path) for path in args.gcn}
     for effector, steps in zip(("suction", "gripper"), args.fcn_steps, strict=True):
         methods = results["methods"].setdefault(effector, {})
         run_dir = args.fcn / f"{effector}-r{args.fcn_depth}"
@@ -104,8 +105,8 @@ def run_benchmark(args: BenchmarkConfig) -> Path:
             "training": training,
             **{s: evaluate_fcn(run_dir, by_split[s]) for s in SPLIT_NAMES},
         }
-        cards = [c for c in map(load_card, args.gcn) if c.effector == effector]
-        preprocessing = cards[0].preprocessing if cards else None
+        mine = {path: card for path, card in cards.items() if card.effector == effector}
+        preprocessing = next(iter(mine.values())).preprocessing if mine else None
         folders = [f for s in SPLIT_NAMES for f in by_split[s]]
         methods[f"{fcn}, {FCN_POINTS}"] = {
             "unit": f"points ({args.points} sampled, {args.runs} runs, its maps read at them)",
@@ -119,10 +120,7 @@ def run_benchmark(args: BenchmarkConfig) -> Path:
                 labels=args.labels,
             ),
         }
-        for path in args.gcn:
-            card = load_card(path)
-            if card.effector != effector:
-                continue
+        for path, card in mine.items():
             methods[f"GCN {card.variant}, {card.head}, {card.training.steps} steps"] = {
                 "unit": f"points ({card.points} sampled, {card.evaluation.runs} runs, "
                 "its ONNX file)",
