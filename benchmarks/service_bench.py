@@ -1,17 +1,15 @@
-"""End-to-end figures of the running service on this machine: latency p50 / p95 of one
-640x480 scene (the bundled sample) over HTTP and gRPC for suction, gripper and both; the
-throughput of 4 concurrent clients; the server's resident memory after 50 and after 500
-requests. The server is a real `graspd serve` process with its defaults (or the flags given
-after --), timed from the client: encoding, transfer, queueing, detection, decoding.
+"""The running service's resident memory: a fresh `graspd serve` process (its defaults, or
+the flags given after --) after 50 and after --memory-requests requests from 2 clients (both end
+effectors, the bundled sample), so that growth would show. Also the server process the other
+service benchmarks share (latency.py, load.py). Latency and throughput: benchmarks/latency.py.
 
-    python benchmarks/service_bench.py [--runs 20] [--memory-requests 500] [-- SERVE FLAGS]
+    python benchmarks/service_bench.py [--memory-requests 500] [-- SERVE FLAGS]
 """
 
 from __future__ import annotations
 
 import argparse
 import socket
-import statistics
 import subprocess
 import sys
 import time
@@ -41,56 +39,12 @@ def status_mib(pid: int, field: str = "VmRSS") -> float:
     raise RuntimeError(f"no {field} in /proc/{pid}/status")
 
 
-def _percentile(values: list[float], p: float) -> float:
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, round(p / 100 * (len(ordered) - 1)))]
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--runs", type=int, default=20, help="timed requests per row")
     parser.add_argument("--memory-requests", type=int, default=500)
     parser.add_argument("serve_flags", nargs="*", help="passed to graspd serve (after --)")
     args = parser.parse_args()
-
-    with Server(args.serve_flags) as server:
-        scorers = httpx.get(f"{server.http}/v1/models").json()["scorers"]
-        print(
-            f"server: {' '.join(args.serve_flags) or 'defaults'}; scorers: "
-            + ", ".join(f"{e} {s['scorer']}" for e, s in scorers.items())
-        )
-        clients = {"HTTP": GraspdClient(server.http), "gRPC": GraspdClient(server.grpc)}
-        scene = sample_scene_dir()
-        print(f"\nlatency of one 640x480 scene, {args.runs} requests each, client-side (ms)\n")
-        print("| interface | end effectors | p50 | p95 | server total p50 |")
-        print("|---|---|---|---|---|")
-        for name, client in clients.items():
-            for label, effectors in EFFECTORS.items():
-                request = load_request(scene, DetectOptions(end_effectors=effectors))
-                client.detect(request)
-                times, server_ms = [], []
-                for _ in range(args.runs):
-                    start = time.perf_counter()
-                    response = client.detect(request)
-                    times.append((time.perf_counter() - start) * 1000)
-                    server_ms.append(response.timings_ms["total"])
-                print(
-                    f"| {name} | {label} | {statistics.median(times):.0f} | "
-                    f"{_percentile(times, 95):.0f} | {statistics.median(server_ms):.0f} |"
-                )
-        request = load_request(scene, DetectOptions())
-        total = 10 * 4
-        with ThreadPoolExecutor(4) as pool:
-            start = time.perf_counter()
-            list(pool.map(lambda _: clients["HTTP"].detect(request), range(total)))
-            elapsed = time.perf_counter() - start
-        print(
-            "\nthroughput, 4 concurrent HTTP clients, both end effectors: "
-            f"{total / elapsed:.2f} requests/s ({total} requests in {elapsed:.1f} s)"
-        )
-        for client in clients.values():
-            client.close()
-
+    request = load_request(sample_scene_dir(), DetectOptions())
     with Server(args.serve_flags) as server, GraspdClient(server.http) as client:
         rss, sent = {}, 0
         with ThreadPoolExecutor(2) as pool:
@@ -99,7 +53,7 @@ def main() -> int:
                 sent = mark
                 rss[mark] = status_mib(server.process.pid)
         print(
-            f"\nresident memory of a fresh server (2 clients, both end effectors): {rss[50]:.0f} "
+            f"resident memory of a fresh server (2 clients, both end effectors): {rss[50]:.0f} "
             f"MiB after 50 requests, {rss[args.memory_requests]:.0f} MiB after "
             f"{args.memory_requests} ({rss[args.memory_requests] - rss[50]:+.0f} MiB)"
         )

@@ -1,4 +1,8 @@
-"""ONNX export: onnxruntime gives what torch gives, at any point count."""
+"""ONNX export: onnxruntime gives what torch gives, at any point count; a shipped file
+rewritten by today's exporter gives what it gave."""
+
+import shutil
+from pathlib import Path
 
 import numpy as np
 import onnx
@@ -6,8 +10,12 @@ import onnxruntime as ort
 import pytest
 import torch
 
+import training.gcn.regraph as regraph_module
+from service.core.errors import GraspdError
+from service.grasping.model_card import load_card
 from training.gcn.deepgcn import DeepGCN
 from training.gcn.onnx_export import Affordance, export
+from training.gcn.regraph import REGRAPH_TOLERANCE, network_of, regraph, weights_from_onnx
 
 
 def session(path):
@@ -119,3 +127,46 @@ def test_half_stored_weights_halve_the_file_and_keep_the_ranking(tmp_path):
     np.testing.assert_allclose(b, a, atol=5e-3)
     top = set(np.argsort(-a)[:20]) & set(np.argsort(-b)[:20])
     assert len(top) >= 18
+
+
+def _shipped_copy(tmp_path: Path, name: str) -> Path:
+    """A shipped card and its ONNX file, copied where a test may rewrite them."""
+    models = Path(__file__).resolve().parent.parent / "models"
+    for suffix in (".json", ".onnx"):
+        shutil.copy(models / f"{name}{suffix}", tmp_path / f"{name}{suffix}")
+    return tmp_path / f"{name}.json"
+
+
+@pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
+def test_regraph_rewrites_a_shipped_file_to_the_same_probabilities(tmp_path):
+    """The shipped gripper network's weights read back from its own file and exported again:
+    every weight found (folded BatchNorm and transposed matrices included), the same
+    probabilities, and a card that pins the new file and keeps its figures."""
+    card_path = _shipped_copy(tmp_path, "gripper")
+    before = load_card(card_path)
+    card, worst = regraph(card_path)
+    assert worst <= REGRAPH_TOLERANCE
+    assert load_card(card_path) == card  # the pin matches the file written
+    assert card.evaluation == before.evaluation and card.training == before.training
+    model = network_of(card)
+    weights = weights_from_onnx(tmp_path / card.onnx.file, model)
+    assert set(weights) == {k for k in model.state_dict() if "num_batches_tracked" not in k}
+
+
+@pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
+def test_regraph_refuses_a_rewrite_that_changes_the_function(tmp_path, monkeypatch):
+    """A rewrite whose probabilities differ (here: one weight nudged before export) is refused
+    and both files stay as they were."""
+    card_path = _shipped_copy(tmp_path, "gripper")
+    files = {p: p.read_bytes() for p in tmp_path.iterdir()}
+    real_export = regraph_module.export
+
+    def nudged(model, *args, **kwargs):
+        with torch.no_grad():
+            model.prediction[-1].bias[0] += 0.5
+        return real_export(model, *args, **kwargs)
+
+    monkeypatch.setattr(regraph_module, "export", nudged)
+    with pytest.raises(GraspdError, match="not the same function"):
+        regraph(card_path)
+    assert {p: p.read_bytes() for p in tmp_path.iterdir()} == files

@@ -67,6 +67,10 @@ def network_input(
 
 
 CUDA_PROVIDER = "CUDAExecutionProvider"
+ALLOW_SPINNING = "0"
+"""onnxruntime's intra-op threads sleep between operators instead of spinning: spinning threads
+took the cores from the other worker's request and from this request's next stages (open3d,
+numpy); measured with benchmarks/latency.py, whole detections were 6-18 % faster without it."""
 
 
 def providers(device: str) -> list[str]:
@@ -115,6 +119,7 @@ class AffordanceModel:
         """`features`: the input channels in order (the card's); default: graspd-train's."""
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
+        options.add_session_config_entry("session.intra_op.allow_spinning", ALLOW_SPINNING)
         self.effector, self.head = effector, head
         self.features = features or default_features(effector)
         asked = providers(device)

@@ -21,8 +21,19 @@ def build_parser() -> argparse.ArgumentParser:
         "table and plots go to --report.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("run", type=Path, help="training run folder (graspd-train --out)")
-    parser.add_argument("--data", type=Path, required=True, help="the dataset it was trained on")
+    parser.add_argument(
+        "run", type=Path, nargs="?", help="training run folder (graspd-train --out)"
+    )
+    parser.add_argument("--data", type=Path, help="the dataset it was trained on")
+    parser.add_argument(
+        "--regraph",
+        type=Path,
+        nargs="+",
+        metavar="CARD",
+        help="instead of a run: rewrite these shipped models' ONNX files with today's exporter "
+        "(weights read back from each file), kept only where onnxruntime gives the same "
+        "probabilities; their cards keep their figures and pin the new files",
+    )
     parser.add_argument("--out", type=Path, default=Path("models"), help="models folder")
     parser.add_argument("--name", help="file stem (default: the end effector)")
     parser.add_argument("--runs", type=int, default=5, help="samplings per scene")
@@ -39,7 +50,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.regraph:
+        return _regraph(args.regraph)
+    if args.run is None or args.data is None:
+        parser.error("a run folder and --data are required (or --regraph CARD ...)")
     from training.gcn.shipping import ship
 
     try:
@@ -63,6 +79,22 @@ def main(argv: list[str] | None = None) -> int:
         f"Test 1 {e.test1.top1.mean:.3f} ± {e.test1.top1.std:.3f}, "
         f"Test 2 {e.test2.top1.mean:.3f} ± {e.test2.top1.std:.3f}; card {card.name}.json"
     )
+    return 0
+
+
+def _regraph(cards: list[Path]) -> int:
+    from training.gcn.regraph import REGRAPH_TOLERANCE, regraph
+
+    for path in cards:
+        try:
+            card, worst = regraph(path)
+        except GraspdError as exc:
+            print(f"graspd-export: {exc}", file=sys.stderr)
+            return EXIT_REFUSED
+        print(
+            f"{path}: {card.onnx.file} rewritten (sha256 {card.onnx.sha256[:12]}); largest "
+            f"probability difference {worst:.1e} (tolerance {REGRAPH_TOLERANCE:g})"
+        )
     return 0
 
 

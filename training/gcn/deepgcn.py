@@ -60,6 +60,10 @@ class EdgeConv(nn.Module):
     A = (W1 - W2) x + b and B = W2 x; BatchNorm is a per-channel affine map (with training
     statistics of the edge values, which follow from A and the gathered B), so the max over
     j moves inside onto B_j — a min where the affine scale is negative — and the ReLU after.
+    B is projected with each channel's sign, so that every extreme is a max (negation is exact:
+    the same numbers), and its rows are gathered by one flat index (no index tensor as wide as
+    the channels: in onnxruntime, expanding that index and gathering by it took 30 % of the
+    suction network's time).
     """
 
     def __init__(self, in_channels: int, out_channels: int, fast: bool) -> None:
@@ -86,10 +90,13 @@ class EdgeConv(nn.Module):
         norm = self.norm
         if norm.training:
             return self._fast_training(x, idx, a, w2)
-        b = gather(x @ w2.T, idx)  # (B, N, k, C)
         scale = norm.weight / torch.sqrt(norm.running_var + norm.eps)
         shift = norm.bias - scale * norm.running_mean
-        extreme = torch.where(scale >= 0, b.max(dim=2).values, b.min(dim=2).values)
+        sign = torch.where(scale >= 0, 1.0, -1.0).to(a.dtype)
+        signed = x @ (w2 * sign[:, None]).T  # (B, N, C): sign * B, so every extreme is a max
+        B, N = idx.shape[:2]
+        neighbours = signed.reshape(B * N, -1)[batch_rows(idx)]  # (B * N, k, C), one gather
+        extreme = sign * neighbours.max(dim=1).values.reshape(B, N, -1)
         return torch.relu(scale * (a + extreme) + shift)
 
     def _fast_training(
