@@ -19,7 +19,9 @@ import argparse
 import json
 import os
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -36,9 +38,13 @@ ROOT = Path(__file__).resolve().parent.parent
 REALDATA = Path(os.environ.get("GRASPD_REALDATA", ROOT.parent / "shared" / "realdata"))
 SCENES = {
     "sample": sample_scene_dir(),
+    "sample-cell": sample_scene_dir(),
     "arc-twocam": REALDATA / "arc-twocam",
     "arc-suction": REALDATA / "arc-suction",
 }
+CELL_SCENES = {"sample-cell"}
+"""Scenes sent as a commissioned cell (`graspd cell init` on the scene, then the request names
+the cell): localization refines the profile's pose instead of searching."""
 EFFECTORS = {"suction": ["suction"], "gripper": ["gripper"], "both": ["suction", "gripper"]}
 INTERFACES = ("HTTP", "HTTP multipart", "gRPC")
 FLAGS = ("avx2", "fma", "avx512f", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_bf16", "amx_int8")
@@ -196,30 +202,55 @@ def main() -> int:
     print(f"\nisolated networks, median of {args.requests} onnxruntime calls:")
     isolated = isolated_networks(scenes, args.serve_flags, args.requests)
     requests = {
-        (name, label): load_request(folder, DetectOptions(end_effectors=effectors))
+        (name, label): load_request(
+            folder,
+            DetectOptions(end_effectors=effectors),
+            cell=name if name in CELL_SCENES else "",
+        )
         for name, folder in scenes.items()
         for label, effectors in EFFECTORS.items()
     }
-    rows: dict[tuple[str, str, str, int], Row] = {}
-    with Server(args.serve_flags) as server:
-        scorers = httpx.get(f"{server.http}/v1/models").json()["scorers"]
-        networks = [e for e, s in scorers.items() if s["scorer"] == "model"]
-        print(
-            f"\nserver: {' '.join(args.serve_flags) or 'defaults'}; scorers: "
-            + ", ".join(f"{e} {s['scorer']}" for e, s in scorers.items())
-        )
-        for (name, label), request in requests.items():
-            for interface in INTERFACES:
-                for clients in args.clients:
-                    rows[(name, label, interface, clients)] = run_row(
-                        server, interface, request, clients, args.requests
-                    )
+    with tempfile.TemporaryDirectory() as cells:
+        flags = list(args.serve_flags)
+        if CELL_SCENES & set(scenes):
+            flags = [*flags, "--cells", _commission(scenes, Path(cells))]
+        rows, networks = _run_rows(flags, requests, args.clients, args.requests)
     _print_client_table(rows, isolated, networks, args.requests)
     _print_stage_table(rows)
     if args.workers:
         _print_throughput(args.workers, args.serve_flags, requests[(next(iter(scenes)), "both")])
     print(f"\nfloat32 matmul peak at the end: {matmul_peak():.0f} GFLOP/s")
     return 0
+
+
+def _commission(scenes: dict[str, Path], cells: Path) -> str:
+    """A cell profile for each cell scene (`graspd cell init`), in `cells`."""
+    graspd = Path(sys.executable).parent / "graspd"
+    for name in CELL_SCENES & set(scenes):
+        command = [graspd, "cell", "init", scenes[name], "--out", cells / f"{name}.json"]
+        subprocess.run(command, check=True, capture_output=True)
+    return str(cells)
+
+
+def _run_rows(
+    flags: list[str], requests: dict, clients_list: list[int], n: int
+) -> tuple[dict[tuple[str, str, str, int], Row], list[str]]:
+    """Every row, on one server; and the end effectors it scores with a network."""
+    rows: dict[tuple[str, str, str, int], Row] = {}
+    with Server(flags) as server:
+        scorers = httpx.get(f"{server.http}/v1/models").json()["scorers"]
+        networks = [e for e, s in scorers.items() if s["scorer"] == "model"]
+        print(
+            f"\nserver: {' '.join(flags) or 'defaults'}; scorers: "
+            + ", ".join(f"{e} {s['scorer']}" for e, s in scorers.items())
+        )
+        for (name, label), request in requests.items():
+            for interface in INTERFACES:
+                for clients in clients_list:
+                    rows[(name, label, interface, clients)] = run_row(
+                        server, interface, request, clients, n
+                    )
+    return rows, networks
 
 
 def _print_client_table(rows, isolated, networks: list[str], n: int) -> None:

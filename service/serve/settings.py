@@ -46,8 +46,8 @@ class ServerSettings(BaseSettings):
         "baseline",
         description="as --suction-scorer; baseline by default: the shipped gripper network "
         "picks more often on known parts but less on novel ones, finds no gripper grasp on one "
-        "of the two real scenes where the baseline does, and costs 50-60 ms more a request "
-        "(docs/picks.md)",
+        "of the two real scenes where the baseline does, and costs 27-83 ms more a request "
+        "(docs/picks.md; README, Scorers)",
     )
     num_points: int | None = Field(
         None,
