@@ -70,7 +70,8 @@ CUDA_PROVIDER = "CUDAExecutionProvider"
 ALLOW_SPINNING = "0"
 """onnxruntime's intra-op threads sleep between operators instead of spinning: spinning threads
 took the cores from the other worker's request and from this request's next stages (open3d,
-numpy); measured with benchmarks/latency.py, whole detections were 6-18 % faster without it."""
+numpy); whole detections were 6-17 % faster without it (in-process, alternating the two:
+docs/benchmarks.md, Latency)."""
 
 
 def providers(device: str) -> list[str]:

@@ -60,11 +60,12 @@ def weights_from_onnx(path: Path, model: DeepGCN) -> dict[str, torch.Tensor]:
                 state[f"{module}.norm.weight"] = folded[name]
             elif node.op_type == "Add":
                 state[f"{module}.norm.bias"] = folded[name]
+    modules = dict(model.named_modules())
     for key in list(state):
-        if key.endswith(".norm.weight") and f"{key[:-7]}.running_mean" not in state:
-            eps = dict(model.named_modules())[key[: -len(".weight")]].eps
-            state[f"{key[:-7]}.running_mean"] = np.zeros_like(state[key])
-            state[f"{key[:-7]}.running_var"] = np.full_like(state[key], 1.0 - eps)
+        norm = key.removesuffix(".weight")
+        if key.endswith(".norm.weight") and f"{norm}.running_mean" not in state:
+            state[f"{norm}.running_mean"] = np.zeros_like(state[key])
+            state[f"{norm}.running_var"] = np.full_like(state[key], 1.0 - modules[norm].eps)
     wanted = [k for k in model.state_dict() if not k.endswith("num_batches_tracked")]
     missing = [k for k in wanted if k not in state]
     if missing:
