@@ -136,14 +136,16 @@ class Row:
 
 
 def multipart_detect(http: httpx.Client, request: DetectRequest) -> DetectResponse:
-    """POST /v1/detect as a multipart upload: the images as raw file parts, no base64."""
+    """POST /v1/detect as a multipart upload: the images as raw file parts, no base64; the
+    request's options and cell as fields."""
     files = [("scene", ("scene.json", json.dumps(request.scene).encode(), "application/json"))]
     files += [
         (name, (name, data, "application/octet-stream")) for name, data in request.images.items()
     ]
-    reply = http.post(
-        "/v1/detect", files=files, data={"options": request.options.model_dump_json()}
-    )
+    fields = {"options": request.options.model_dump_json()}
+    if request.cell:
+        fields["cell"] = request.cell
+    reply = http.post("/v1/detect", files=files, data=fields)
     reply.raise_for_status()
     return DetectResponse.model_validate_json(reply.content)
 

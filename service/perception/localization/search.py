@@ -398,8 +398,8 @@ def _ring_share(
         i1 = np.clip(np.arange(n) + r[0] + 1, 0, n)
         j0 = np.clip(np.arange(m) - r[1], 0, m)
         j1 = np.clip(np.arange(m) + r[1] + 1, 0, m)
-        rows1, rows0 = table[i1], table[i0]
-        total = rows1[:, j1] - rows0[:, j1] - rows1[:, j0] + rows0[:, j0]
+        rows = table.take(i1, axis=0) - table.take(i0, axis=0)  # row bands first: half the look-ups
+        total = rows.take(j1, axis=1) - rows.take(j0, axis=1)
         return total, (2 * r[0] + 1) * (2 * r[1] + 1)
 
     outer_sum, outer_n = box(outer)
