@@ -33,6 +33,7 @@ from service_bench import Server  # the same server process
 from service.api.schemas import DetectOptions, DetectRequest, DetectResponse
 from service.client import GraspdClient, load_request
 from service.core.scene import sample_scene_dir
+from service.core.version import cpu_model
 
 ROOT = Path(__file__).resolve().parent.parent
 REALDATA = Path(os.environ.get("GRASPD_REALDATA", ROOT.parent / "shared" / "realdata"))
@@ -49,7 +50,6 @@ EFFECTORS = {"suction": ["suction"], "gripper": ["gripper"], "both": ["suction",
 INTERFACES = ("HTTP", "HTTP multipart", "gRPC")
 FLAGS = ("avx2", "fma", "avx512f", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_bf16", "amx_int8")
 """The CPU flags that decide which precisions onnxruntime can run fast."""
-WIRE_STAGES = ("client", "server total")
 
 
 def machine() -> str:
@@ -57,15 +57,13 @@ def machine() -> str:
     import onnxruntime as ort
 
     info = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
-    model = next(
-        (line.split(":", 1)[1].strip() for line in info.splitlines() if "model name" in line), "?"
-    )
     flags = set(
         next((line.split(":", 1)[1].split() for line in info.splitlines() if "flags" in line), [])
     )
     has = [f for f in FLAGS if f in flags] or ["none of " + ", ".join(FLAGS)]
     return (
-        f'"{model}", {os.cpu_count()} cores, flags: {" ".join(has)}; onnxruntime {ort.__version__}'
+        f'"{cpu_model()}", {os.cpu_count()} cores, flags: {" ".join(has)}; '
+        f"onnxruntime {ort.__version__}"
     )
 
 
@@ -118,6 +116,11 @@ def percentile(values: list[float], p: float) -> float:
     return ordered[min(len(ordered) - 1, round(p / 100 * (len(ordered) - 1)))]
 
 
+def spread(values: list[float]) -> str:
+    """p50/p95/p99 of `values`, rounded."""
+    return "/".join(f"{percentile(values, p):.0f}" for p in (50, 95, 99))
+
+
 class Row:
     """One configuration's requests: client-side milliseconds and the server's stages."""
 
@@ -130,9 +133,6 @@ class Row:
         self.client_ms.append(client_ms)
         for stage, ms in response.timings_ms.items():
             self.stages_ms.setdefault(stage, []).append(ms)
-
-    def spread(self, values: list[float]) -> str:
-        return "/".join(f"{percentile(values, p):.0f}" for p in (50, 95, 99))
 
 
 def multipart_detect(http: httpx.Client, request: DetectRequest) -> DetectResponse:
@@ -217,10 +217,10 @@ def main() -> int:
         if CELL_SCENES & set(scenes):
             flags = [*flags, "--cells", _commission(scenes, Path(cells))]
         rows, networks = _run_rows(flags, requests, args.clients, args.requests)
-    _print_client_table(rows, isolated, networks, args.requests)
-    _print_stage_table(rows)
-    if args.workers:
-        _print_throughput(args.workers, args.serve_flags, requests[(next(iter(scenes)), "both")])
+        _print_client_table(rows, isolated, networks, args.requests)
+        _print_stage_table(rows)
+        if args.workers:  # with the same flags: a cell scene first needs its profile
+            _print_throughput(args.workers, flags, requests[(next(iter(scenes)), "both")])
     print(f"\nfloat32 matmul peak at the end: {matmul_peak():.0f} GFLOP/s")
     return 0
 
@@ -265,8 +265,8 @@ def _print_client_table(rows, isolated, networks: list[str], n: int) -> None:
         bare = sum(isolated[(name, e)] for e in EFFECTORS[label] if e in networks) * 1000
         ratio = f"{statistics.median(row.client_ms) / bare:.2f}" if bare else "no network"
         print(
-            f"| {name} | {label} | {interface} | {clients} | {row.spread(row.client_ms)} | "
-            f"{row.spread(row.stages_ms['total'])} | {len(row.client_ms) / row.elapsed_s:.2f} | "
+            f"| {name} | {label} | {interface} | {clients} | {spread(row.client_ms)} | "
+            f"{spread(row.stages_ms['total'])} | {len(row.client_ms) / row.elapsed_s:.2f} | "
             f"{ratio} |"
         )
 
@@ -278,7 +278,7 @@ def _print_stage_table(rows) -> None:
     print("| scene | end effectors | " + " | ".join(stages) + " |")
     print("|---|---|" + "---|" * len(stages))
     for (name, label, _, _), row in single.items():
-        cells = [row.spread(row.stages_ms[s]) if s in row.stages_ms else "" for s in stages]
+        cells = [spread(row.stages_ms[s]) if s in row.stages_ms else "" for s in stages]
         print(f"| {name} | {label} | " + " | ".join(cells) + " |")
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from service.core.config import DEFAULT_NUM_POINTS
 from service.grasping.inference import AffordanceModel
+from training.gcn.regraph import random_cloud
 
 
 def main() -> None:
@@ -34,13 +35,7 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=8, help="timed calls per file per round")
     args = parser.parse_args()
     head = args.head or ("per-rotation" if args.effector == "suction" else "multi-angle")
-    rng = np.random.default_rng(0)
-    normals = rng.normal(size=(args.points, 3))
-    cloud = (
-        rng.uniform([-0.3, -0.2, 0.0], [0.3, 0.2, 0.2], (args.points, 3)),
-        rng.uniform(0, 1, (args.points, 3)),
-        normals / np.linalg.norm(normals, axis=1, keepdims=True),
-    )
+    cloud = random_cloud(np.random.default_rng(0), args.points)
     models = {name: AffordanceModel(getattr(args, name), args.effector, head) for name in
               ("before", "after")}  # fmt: skip
     medians: dict[str, list[float]] = {name: [] for name in models}

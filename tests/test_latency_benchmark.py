@@ -3,7 +3,6 @@ interface and end effector, and prints the machine, the isolated networks and th
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 import sys
@@ -19,7 +18,7 @@ def test_the_latency_benchmark_prints_every_row():
     out = subprocess.run(
         [sys.executable, "benchmarks/latency.py", "--requests", "2", "--scenes", "sample-cell",
          "--clients", "1", "--workers"],
-        cwd=ROOT, capture_output=True, text=True, timeout=600, env={**os.environ},
+        cwd=ROOT, capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
     text = out.stdout

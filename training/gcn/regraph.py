@@ -95,16 +95,20 @@ def check_clouds(card: ModelCard) -> list[tuple[np.ndarray, np.ndarray, np.ndarr
     i = result.sample
     clouds = [(result.points_bin[i], result.colors[i], result.normals_bin[i])]
     rng = np.random.default_rng(0)
-    for _ in range(CHECK_CLOUDS):
-        normals = rng.normal(size=(card.points, 3))
-        clouds.append(
-            (
-                rng.uniform([-0.3, -0.2, 0.0], [0.3, 0.2, 0.2], (card.points, 3)),
-                rng.uniform(0, 1, (card.points, 3)),
-                normals / np.linalg.norm(normals, axis=1, keepdims=True),
-            )
-        )
-    return clouds
+    return clouds + [random_cloud(rng, card.points) for _ in range(CHECK_CLOUDS)]
+
+
+def random_cloud(
+    rng: np.random.Generator, points: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points_bin, colors, normals_bin) of `points` random points in a 0.6 x 0.4 x 0.2 m bin,
+    random colours and unit normals: a network input whose cost is a real scene's."""
+    normals = rng.normal(size=(points, 3))
+    return (
+        rng.uniform([-0.3, -0.2, 0.0], [0.3, 0.2, 0.2], (points, 3)),
+        rng.uniform(0, 1, (points, 3)),
+        normals / np.linalg.norm(normals, axis=1, keepdims=True),
+    )
 
 
 def regraph(card_path: Path) -> tuple[ModelCard, float]:
