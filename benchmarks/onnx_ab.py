@@ -1,7 +1,7 @@
 """Two ONNX files of one network timed against each other on a noisy machine: the same seeded
 cloud, the files' calls alternating round by round in one process (onnxruntime as the service
 runs it), so that a change of the machine's speed moves both alike; and the largest difference
-between their probabilities.
+between their probabilities; with the CPU model and a float32 matmul peak before and after.
 
     git show b406a71:models/suction.onnx > /tmp/suction-before.onnx
     python benchmarks/onnx_ab.py /tmp/suction-before.onnx models/suction.onnx --effector suction
@@ -15,8 +15,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+from model_speed import matmul_peak  # the calibration every benchmark prints
 
 from service.core.config import DEFAULT_NUM_POINTS
+from service.core.version import cpu_model
 from service.grasping.inference import AffordanceModel
 from training.gcn.regraph import random_cloud
 
@@ -35,6 +37,7 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=8, help="timed calls per file per round")
     args = parser.parse_args()
     head = args.head or ("per-rotation" if args.effector == "suction" else "multi-angle")
+    print(f'# "{cpu_model()}"; float32 matmul peak {matmul_peak():.0f} GFLOP/s (measured now)')
     cloud = random_cloud(np.random.default_rng(0), args.points)
     models = {name: AffordanceModel(getattr(args, name), args.effector, head) for name in
               ("before", "after")}  # fmt: skip
@@ -56,6 +59,7 @@ def main() -> None:
         )
     change = statistics.median(medians["after"]) / statistics.median(medians["before"]) - 1
     print(f"after against before: {change:+.0%}; largest probability difference {worst:.1e}")
+    print(f"float32 matmul peak at the end: {matmul_peak():.0f} GFLOP/s")
 
 
 if __name__ == "__main__":
