@@ -33,11 +33,15 @@ RUN python3 -m venv /opt/graspd \
        fi
 
 # Not root: the same numeric user the Kubernetes manifests name (runAsUser 10001).
-RUN useradd --system --uid 10001 --user-group --no-create-home graspd
+# Its pick records (SQLite) in a volume of its own: the root file system may be read-only.
+RUN useradd --system --uid 10001 --user-group --no-create-home graspd \
+    && mkdir -p /var/lib/graspd && chown 10001:10001 /var/lib/graspd
 USER 10001:10001
+VOLUME /var/lib/graspd
 
 ENV PATH=/opt/graspd/bin:$PATH \
-    GRASPD_MODELS=/app/models
+    GRASPD_MODELS=/app/models \
+    GRASPD_DATA_DIR=/var/lib/graspd
 EXPOSE 8080 50051
 STOPSIGNAL SIGTERM
 HEALTHCHECK --interval=10s --timeout=3s --start-period=60s --retries=3 \

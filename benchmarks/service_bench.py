@@ -12,6 +12,7 @@ import argparse
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -67,9 +68,10 @@ class Server:
         http, grpc_port = _free_port(), _free_port()
         self.http, self.grpc = f"http://127.0.0.1:{http}", f"grpc://127.0.0.1:{grpc_port}"
         graspd = Path(sys.executable).parent / "graspd"
+        self.records = tempfile.TemporaryDirectory(prefix="graspd-records-")
         self.process = subprocess.Popen(
             [graspd, "serve", "--host", "127.0.0.1", "--http-port", str(http),
-             "--grpc-port", str(grpc_port), *flags],
+             "--grpc-port", str(grpc_port), "--data-dir", self.records.name, *flags],
             stderr=subprocess.DEVNULL,
         )  # fmt: skip
 
@@ -87,6 +89,7 @@ class Server:
     def __exit__(self, *exc) -> None:
         self.process.terminate()
         self.process.wait(30)
+        self.records.cleanup()
 
 
 if __name__ == "__main__":

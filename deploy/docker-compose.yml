@@ -12,6 +12,7 @@ x-graspd: &graspd
     - "50051:50051"
   volumes:
     - ../models:/models:ro
+    - graspd-records:/var/lib/graspd
   restart: unless-stopped
   stop_grace_period: 15s
   healthcheck:
@@ -60,3 +61,6 @@ services:
     environment:
       <<: *environment
       GRASPD_DEVICE: cpu
+
+volumes:
+  graspd-records:  # the pick records (SQLite); the console's history survives a restart

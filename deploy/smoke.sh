@@ -78,7 +78,7 @@ fi
 t0=$(now)
 # As deploy/kubernetes runs it: not root, read-only root file system, no capabilities.
 podman run -d --name "$name" --read-only --cap-drop ALL --security-opt no-new-privileges \
-    -p 127.0.0.1::8080 -p 127.0.0.1::50051 "$tag" >/dev/null
+    --tmpfs /var/lib/graspd:rw,uid=10001,gid=10001,mode=0700 -p 127.0.0.1::8080 -p 127.0.0.1::50051 "$tag" >/dev/null
 http=http://$(podman port "$name" 8080)
 grpc=grpc://$(podman port "$name" 50051)
 wait_ready "$http" 180 || { podman logs "$name" 2>&1 | tail -20; fail "not ready within 180 s (log above)"; }

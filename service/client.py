@@ -8,6 +8,7 @@ onnxruntime.
     response = client.detect("path/to/scene", DetectOptions(end_effectors=["suction"]))
     best = response.grasps[0].poses.world
     in_cell = client.detect(load_request("path/to/images", cell="line-3"))  # a commissioned cell
+    client.feedback(response.request_id, rank=1, outcome="picked")  # what the robot did
 """
 
 from __future__ import annotations
@@ -16,12 +17,25 @@ import json
 import urllib.error
 import urllib.request
 from pathlib import Path
+from typing import TypeVar
 from urllib.parse import urlparse
 
+from pydantic import BaseModel
+
 from service.api.headers import API_KEY_HEADER, API_KEY_METADATA, ERROR_KIND_METADATA
-from service.api.schemas import DetectOptions, DetectRequest, DetectResponse, ErrorResponse
+from service.api.schemas import (
+    DetectOptions,
+    DetectRequest,
+    DetectResponse,
+    ErrorResponse,
+    FeedbackRequest,
+    FeedbackResponse,
+    PickOutcome,
+)
 from service.core.errors import ErrorKind, GraspdError, grpc_failure_kind
 from service.core.scene import SCENE_FILE, parse_scene_spec
+
+M = TypeVar("M", bound=BaseModel)
 
 
 class ClientError(GraspdError):
@@ -98,23 +112,33 @@ class GraspdClient:
     ) -> DetectResponse:
         """Grasps for a scene folder (or a prepared request)."""
         request = scene if isinstance(scene, DetectRequest) else load_request(scene, options)
-        if self._stub is not None:
-            return self._detect_grpc(request)
-        return self._detect_http(request)
+        return self._call("/v1/detect", "Detect", request, DetectResponse)
 
-    def _detect_http(self, request: DetectRequest) -> DetectResponse:
+    def feedback(
+        self, request_id: str, rank: int, outcome: PickOutcome, note: str = ""
+    ) -> FeedbackResponse:
+        """Tell the server what the robot did with grasp `rank` of the answer `request_id`."""
+        report = FeedbackRequest(request_id=request_id, rank=rank, outcome=outcome, note=note)
+        return self._call("/v1/feedback", "Feedback", report, FeedbackResponse)
+
+    def _call(self, path: str, method: str, message: BaseModel, answer: type[M]) -> M:
+        if self._stub is not None:
+            return self._call_grpc(method, message, answer)
+        return self._call_http(path, message, answer)
+
+    def _call_http(self, path: str, message: BaseModel, answer: type[M]) -> M:
         headers = {"Content-Type": "application/json"}
         if self.api_key:
             headers[API_KEY_HEADER] = self.api_key
         http_request = urllib.request.Request(
-            f"{self.url}/v1/detect",
-            data=request.model_dump_json(exclude_none=True).encode(),
+            f"{self.url}{path}",
+            data=message.model_dump_json(exclude_none=True).encode(),
             headers=headers,
             method="POST",
         )
         try:
             with urllib.request.urlopen(http_request, timeout=self.timeout_s) as reply:
-                return DetectResponse.model_validate_json(reply.read())
+                return answer.model_validate_json(reply.read())
         except urllib.error.HTTPError as exc:
             body = exc.read()
             try:
@@ -126,7 +150,7 @@ class GraspdClient:
         except urllib.error.URLError as exc:
             raise ClientError(ErrorKind.UNREACHABLE, f"{self.url}: {exc.reason}") from exc
 
-    def _detect_grpc(self, request: DetectRequest) -> DetectResponse:
+    def _call_grpc(self, method: str, message: BaseModel, answer: type[M]) -> M:
         import grpc
 
         from service.api.pb.graspd.v1 import graspd_pb2
@@ -134,8 +158,8 @@ class GraspdClient:
 
         metadata = [(API_KEY_METADATA, self.api_key)] if self.api_key else None
         try:
-            reply = self._stub.Detect(
-                to_proto(request, graspd_pb2.DetectRequest),
+            reply = getattr(self._stub, method)(
+                to_proto(message, getattr(graspd_pb2, type(message).__name__)),
                 timeout=self.timeout_s,
                 metadata=metadata,
             )
@@ -144,7 +168,7 @@ class GraspdClient:
             sent = dict(exc.trailing_metadata() or ()).get(ERROR_KIND_METADATA)
             kind = grpc_failure_kind(code, details, sent)
             raise ClientError(kind, details.removeprefix(f"{kind.value}: "), code) from exc
-        return from_proto(reply, DetectResponse)
+        return from_proto(reply, answer)
 
     def close(self) -> None:
         if self._channel is not None:

@@ -57,12 +57,17 @@ def tiny_dataset(tmp_path_factory) -> Path:
 
 
 def _start_servers(**settings):
+    """Servers on free 127.0.0.1 ports, their pick records in a fresh temporary folder unless
+    `data_dir` or `database_url` is given."""
+    import tempfile
+
     from service.serve.servers import Servers
     from service.serve.settings import ServerSettings
 
-    servers = Servers(
-        ServerSettings(**{"host": "127.0.0.1", "http_port": 0, "grpc_port": 0, **settings})
-    )
+    defaults = {"host": "127.0.0.1", "http_port": 0, "grpc_port": 0}
+    if "database_url" not in settings:
+        defaults["data_dir"] = Path(tempfile.mkdtemp(prefix="graspd-records-"))
+    servers = Servers(ServerSettings(**{**defaults, **settings}))
     servers.start()
     return servers
 

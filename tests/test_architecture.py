@@ -23,12 +23,23 @@ LAYERS = {
     "service.api": {"service.core", "service.api"},
     "service.grasping": {"service.core", "service.perception", "service.api", "service.grasping"},
     "service.client": {"service.core", "service.api", "service.client"},
+    "service.records": {"service.core", "service.api", "service.grasping", "service.records"},
+    "service.console": {
+        "service.core",
+        "service.perception",
+        "service.api",
+        "service.grasping",
+        "service.records",
+        "service.console",
+    },
     "service.serve": {
         "service.core",
         "service.perception",
         "service.api",
         "service.grasping",
         "service.client",
+        "service.records",
+        "service.console",
         "service.serve",
     },
 }

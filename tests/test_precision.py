@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 from service.core.config import EndEffectorConfig
+from service.core.proportion import wilson
 from service.grasping.baseline import gripper_scores, suction_scores
 from training.data.annotation_tools import BAD, GOOD, NEUTRAL
-from training.eval.precision import Precision, mean_std, top_count, wilson
+from training.eval.precision import Precision, mean_std, top_count
 
 EE = EndEffectorConfig()
 

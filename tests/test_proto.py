@@ -14,7 +14,13 @@ from google.protobuf.descriptor import Descriptor, FieldDescriptor
 from pydantic import BaseModel
 
 from service.api.pb.graspd.v1 import graspd_pb2
-from service.api.schemas import DetectRequest, DetectResponse, StreamResult
+from service.api.schemas import (
+    DetectRequest,
+    DetectResponse,
+    FeedbackRequest,
+    FeedbackResponse,
+    StreamResult,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 GENERATED = ["graspd_pb2.py", "graspd_pb2.pyi", "graspd_pb2_grpc.py"]
@@ -120,7 +126,9 @@ def _compare_value(annotation, field: FieldDescriptor, where: str, seen, problem
         problems.append(f"{where}: {kind} in pydantic, proto type {field.type}")
 
 
-@pytest.mark.parametrize("model", [DetectRequest, DetectResponse, StreamResult])
+@pytest.mark.parametrize(
+    "model", [DetectRequest, DetectResponse, StreamResult, FeedbackRequest, FeedbackResponse]
+)
 def test_proto_and_schemas_agree(model):
     problems: list[str] = []
     _compare(model, graspd_pb2.DESCRIPTOR.message_types_by_name[model.__name__], set(), problems)

@@ -35,7 +35,7 @@ def serve_process(tmp_path):
     log = (tmp_path / "serve.log").open("w")
     process = subprocess.Popen(
         [BIN / "graspd", "serve", "--host", "127.0.0.1", "--http-port", str(http),
-         "--grpc-port", str(grpc_port)],
+         "--grpc-port", str(grpc_port), "--data-dir", str(tmp_path / "records")],
         stderr=log,
         env={**os.environ, "GRASPD_WORKERS": "1"},
     )  # fmt: skip

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import math
+import typing
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -222,3 +223,68 @@ class StreamResult(_Message):
     request_id: str
     result: DetectResponse | None = None
     error: Error | None = None
+
+
+PickOutcome = Literal["picked", "dropped", "missed", "collision", "not_attempted"]
+"""What the robot did with a grasp: picked (held to the place pose), dropped (lifted, then
+lost), missed (closed or sucked on nothing), collision (stopped by contact before the grasp),
+not_attempted (the cell chose not to try it)."""
+PICK_OUTCOMES: tuple[PickOutcome, ...] = typing.get_args(PickOutcome)
+ATTEMPTED: tuple[PickOutcome, ...] = tuple(o for o in PICK_OUTCOMES if o != "not_attempted")
+"""Outcomes that count as a pick attempt in a success rate."""
+
+
+class FeedbackRequest(_Message):
+    """What the robot did with one grasp of an answered request."""
+
+    request_id: str = Field(min_length=1, max_length=128, description="as the response gave it")
+    rank: int = Field(ge=1, le=200, description="the grasp's rank in that response")
+    outcome: PickOutcome
+    note: str = Field(default="", max_length=500, description="free text, e.g. the PLC's code")
+
+
+class FeedbackResponse(_Message):
+    """The report as stored, with what it refers to."""
+
+    request_id: str
+    rank: int
+    outcome: PickOutcome
+    end_effector: EndEffector
+    cell: str = Field(description="the request's cell; empty when it named none")
+    replaced: bool = Field(description="an earlier report of this grasp was replaced")
+    scorer: ScorerInfo = Field(description="what scored the grasp")
+
+
+class Percentiles(_Message):
+    """Milliseconds at the 50th, 95th and 99th percentile."""
+
+    p50: float
+    p95: float
+    p99: float
+
+
+class StatsRow(_Message):
+    """One cell and one scorer (model and version) of one end effector."""
+
+    cell: str = Field(description="empty: requests that named no cell")
+    end_effector: EndEffector
+    scorer: Literal["model", "baseline", "random"]
+    model: str
+    version: str
+    requests: int = Field(description="answered requests this scorer ran in")
+    reports: int = Field(description="pick feedback received, not_attempted included")
+    attempts: int = Field(description="reports that were a pick attempt")
+    picked: int
+    success_rate: float | None = Field(description="picked / attempts; None without attempts")
+    interval95: tuple[float, float] | None = Field(
+        description="95 % Wilson interval of the success rate"
+    )
+    outcomes: dict[str, int] = Field(description="reports by outcome")
+    latency_ms: Percentiles | None = Field(description="server-side latency of those requests")
+
+
+class Stats(_Message):
+    """Pick statistics over the requests recorded since `since`."""
+
+    since: float = Field(description="unix seconds; requests before it are not counted")
+    rows: list[StatsRow]

@@ -12,27 +12,14 @@ import argparse
 import json
 import shutil
 import sys
-from dataclasses import replace
-from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
 from service.core.bin_mesh import BinMesh
-from service.core.cell import (
-    CellProfile,
-    Commissioning,
-    PosePriorSpec,
-    cell_name,
-    load_cell,
-    write_cell,
-)
-from service.core.config import LocalizationConfig, PreprocessConfig
+from service.core.cell import CellProfile, PosePriorSpec, cell_name, load_cell, write_cell
 from service.core.errors import EXIT_BIN_NOT_FOUND, EXIT_REFUSED, GraspdError
-from service.core.scene import SCENE_FILE, BinSpec, Scene, build_scene, parse_scene_spec
-
-POSE_DECIMALS = 6
-"""The commissioned pose is written to 1 micrometre and 1e-6: exact enough, and readable."""
+from service.core.scene import SCENE_FILE, Scene, build_scene, parse_scene_spec
 
 
 def add_cell_parser(sub: argparse._SubParsersAction) -> None:
@@ -99,15 +86,6 @@ def add_cell_parser(sub: argparse._SubParsersAction) -> None:
     check.set_defaults(run=_run_check)
 
 
-def _localize(scene: Scene, mesh: BinMesh | None = None):
-    """The fit of a scene's container (its mesh, if given), without a prior (BinFit)."""
-    from service.perception.pipeline import fuse_views, localize_container
-
-    cloud = fuse_views(scene.views, PreprocessConfig().max_range_m)
-    unaided = replace(scene, T_world_bin=None, pose_prior=None, bin_mesh=mesh)
-    return localize_container(cloud, unaided, LocalizationConfig())
-
-
 def _mesh(path: Path) -> BinMesh:
     from service.perception.localization.mesh_model import load_bin_mesh
 
@@ -131,11 +109,9 @@ def _refused(exc: Exception) -> int:
     return exc.kind.exit_status if isinstance(exc, GraspdError) else EXIT_REFUSED
 
 
-def _pose(T: np.ndarray) -> list[list[float]]:
-    return np.round(T, POSE_DECIMALS).tolist()
-
-
 def _run_init(args: argparse.Namespace) -> int:
+    from service.perception.commissioning import commissioned_profile, unaided_fit
+
     try:
         cell_name(args.out)
         raw = json.loads((args.scene / SCENE_FILE).read_bytes())
@@ -146,7 +122,7 @@ def _run_init(args: argparse.Namespace) -> int:
     except (OSError, ValueError, GraspdError) as exc:
         return _refused(exc)
     try:
-        fit = _localize(scene, mesh)
+        fit = unaided_fit(scene, mesh)
     except GraspdError as exc:
         print(f"error: {args.scene}: {exc}", file=sys.stderr)
         return exc.kind.exit_status
@@ -162,31 +138,23 @@ def _run_init(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_BIN_NOT_FOUND
-    length, width, height = (round(float(s), 4) for s in fit.size_m)
-    given = spec.bin or BinSpec()
     if args.mesh is not None:
         beside = args.out.parent / args.mesh.name
         args.out.parent.mkdir(parents=True, exist_ok=True)
         if beside.resolve() != args.mesh.resolve():
             shutil.copyfile(args.mesh, beside)
-    profile = CellProfile(
-        format="cell/v1",
-        depth_unit_m=spec.depth_unit_m,
-        cameras=spec.views,
-        container=BinSpec(kind=given.kind, length_m=length, width_m=width, height_m=height),
+    profile = commissioned_profile(
+        spec,
+        fit,
+        str(args.scene),
+        fixed=args.fixed,
+        window_m=args.window_m,
         mesh=None if args.mesh is None else args.mesh.name,
-        pose=PosePriorSpec(
-            T_world_bin=_pose(fit.T_world_bin), fixed=args.fixed, window_m=args.window_m
-        ),
-        commissioning=Commissioning(
-            scene=str(args.scene),
-            date=datetime.now(UTC).isoformat(timespec="seconds"),
-            confidence=round(fit.confidence, 4),
-        ),
     )
     write_cell(args.out, profile)
+    c = profile.container
     print(
-        f"cell {args.out.stem}: {given.kind} {length:.3f} x {width:.3f} x {height:.3f} m, "
+        f"cell {args.out.stem}: {c.kind} {c.length_m:.3f} x {c.width_m:.3f} x {c.height_m:.3f} m, "
         f"confidence {fit.confidence:.2f}; profile {args.out}, fit drawn in {overlay} "
         "(green: rim, yellow: floor): check it before serving"
     )
@@ -209,6 +177,8 @@ class Drift:
 
 
 def _run_check(args: argparse.Namespace) -> int:
+    from service.perception.commissioning import rounded_pose, unaided_fit
+
     try:
         profile = load_cell(args.profile)
         scene = _cell_scene(args.scene, profile)
@@ -219,7 +189,7 @@ def _run_check(args: argparse.Namespace) -> int:
         print(f"error: {args.profile}: has no commissioned pose to check against", file=sys.stderr)
         return EXIT_REFUSED
     try:
-        fit = _localize(scene, mesh)
+        fit = unaided_fit(scene, mesh)
     except GraspdError as exc:
         print(f"error: {args.scene}: {exc}", file=sys.stderr)
         return exc.kind.exit_status
@@ -241,7 +211,7 @@ def _run_check(args: argparse.Namespace) -> int:
     }
     updated = args.update and not fit.suspect
     if updated:
-        pose_now = pose.model_copy(update={"T_world_bin": _pose(fit.T_world_bin)})
+        pose_now = pose.model_copy(update={"T_world_bin": rounded_pose(fit.T_world_bin)})
         write_cell(args.profile, profile.model_copy(update={"pose": pose_now}))
     if args.json:
         print(json.dumps(report | {"updated": updated}))

@@ -1,4 +1,5 @@
-"""`graspd` command line: one program, one subcommand per job (serve, detect, preprocess, cell).
+"""`graspd` command line: one program, one subcommand per job (serve, detect, feedback,
+preprocess, cell).
 
 Exit statuses come from the error kinds (service.core.errors): 0 ok, 2 the scene, request or an
 option refused, 3 bin not found, 4 the server busy, unreachable or failing."""
@@ -185,6 +186,18 @@ def _run_serve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _server_flags(p: argparse.ArgumentParser) -> None:
+    """--url and --api-key: the server a client command talks to."""
+    p.add_argument(
+        "--url",
+        default=os.environ.get("GRASPD_URL", "http://127.0.0.1:8080"),
+        help="http://HOST:PORT or grpc://HOST:PORT (env GRASPD_URL)",
+    )
+    p.add_argument(
+        "--api-key", default=os.environ.get("GRASPD_API_KEY"), help="(env GRASPD_API_KEY)"
+    )
+
+
 def _detect_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "detect",
@@ -204,14 +217,7 @@ def _detect_parser(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="scene folder (default: the bundled sample)",
     )
-    p.add_argument(
-        "--url",
-        default=os.environ.get("GRASPD_URL", "http://127.0.0.1:8080"),
-        help="http://HOST:PORT or grpc://HOST:PORT (env GRASPD_URL)",
-    )
-    p.add_argument(
-        "--api-key", default=os.environ.get("GRASPD_API_KEY"), help="(env GRASPD_API_KEY)"
-    )
+    _server_flags(p)
     p.add_argument(
         "--end-effector",
         choices=["suction", "gripper", "both"],
@@ -275,6 +281,53 @@ def _run_detect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _feedback_parser(sub: argparse._SubParsersAction) -> None:
+    from service.api.schemas import PICK_OUTCOMES
+
+    p = sub.add_parser(
+        "feedback",
+        help="tell a running server what the robot did with one of its grasps",
+        description=(
+            "Report the outcome of one grasp of an answered request (its request id, as "
+            "`graspd detect` prints it, and the grasp's rank); the server counts it in its "
+            "statistics (GET /v1/stats, the console). A second report of the same grasp "
+            "replaces the first. Exit status: 0 stored, 2 refused (unknown request, rank not "
+            "returned), 4 the server unreachable or its database unavailable."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("request_id", help="the request's id")
+    p.add_argument("rank", type=int, help="the grasp's rank in that answer (1 is best)")
+    p.add_argument("outcome", choices=PICK_OUTCOMES, help="what the robot did")
+    p.add_argument("--note", default="", help="free text (e.g. the PLC's code)")
+    _server_flags(p)
+    p.set_defaults(run=_run_feedback)
+
+
+def _run_feedback(args: argparse.Namespace) -> int:
+    from pydantic import ValidationError
+
+    from service.client import ClientError, GraspdClient
+    from service.core.errors import describe_validation_error
+
+    try:
+        with GraspdClient(args.url, api_key=args.api_key) as client:
+            stored = client.feedback(args.request_id, args.rank, args.outcome, args.note)
+    except ValidationError as exc:
+        raise OptionError(describe_validation_error(exc)) from None
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_REFUSED
+    except ClientError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.kind.exit_status
+    print(
+        f"request {stored.request_id} rank {stored.rank} ({stored.end_effector}): "
+        f"{stored.outcome}{' (replaced the earlier report)' if stored.replaced else ''}"
+    )
+    return 0
+
+
 def _grasp_table(response) -> str:
     lines = [
         f"request {response.request_id}: {len(response.grasps)} grasps, "
@@ -304,12 +357,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog="graspd",
         description="Grasp detection for bin picking: RGB-D scenes in, ranked 6-DoF suction "
         "and two-finger grasps out. `graspd serve` runs the HTTP and gRPC service; "
-        "`graspd detect` asks one; `graspd preprocess` shows what the pipeline makes of a scene; "
-        "`graspd cell` commissions a cell.",
+        "`graspd detect` asks one; `graspd feedback` reports a pick; `graspd preprocess` shows "
+        "what the pipeline makes of a scene; `graspd cell` commissions a cell.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
     _serve_parser(sub)
     _detect_parser(sub)
+    _feedback_parser(sub)
     _preprocess_parser(sub)
     add_cell_parser(sub)
     return parser

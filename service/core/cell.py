@@ -98,6 +98,31 @@ class Commissioning(BaseModel):
     confidence: float = Field(ge=0, le=1, description="the localization's confidence then")
 
 
+class Recording(BaseModel):
+    """What the server keeps of a request besides its summary (service.records): its scored
+    points always, its uploaded image files if asked (within a size cap), for a while: what
+    the console shows of the scene."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    images: bool = Field(False, description="keep each request's uploaded image files")
+    max_image_mb: float = Field(
+        16.0,
+        gt=0,
+        le=512,
+        allow_inf_nan=False,
+        description="a request whose image files are larger together keeps none of them",
+    )
+    scene_retention_days: float = Field(
+        7.0,
+        gt=0,
+        le=3650,
+        allow_inf_nan=False,
+        description="a request's scored points and kept images are deleted after it (its "
+        "summary and reports stay for --retention-days)",
+    )
+
+
 class CellProfile(BaseModel):
     """The contents of a cell's profile. Unknown keys are refused: a typo in a commissioned
     cell must not pass silently."""
@@ -125,6 +150,7 @@ class CellProfile(BaseModel):
     )
     workspace: Workspace | None = None
     end_effectors: EndEffectorConfig = Field(default_factory=EndEffectorConfig)
+    recording: Recording = Field(default_factory=Recording)
     commissioning: Commissioning | None = None
 
     @field_validator("mesh")

@@ -67,6 +67,14 @@ class ErrorKind(StrEnum):
         EXIT_REFUSED,
         "the request names a cell the server has no valid profile for (GET /v1/cells lists them)",
     )
+    UNKNOWN_REQUEST = (
+        "unknown_request",
+        404,
+        "NOT_FOUND",
+        EXIT_REFUSED,
+        "pick feedback for a request id the server has no record of (never answered here, or "
+        "older than --retention-days)",
+    )
     PAYLOAD_TOO_LARGE = (
         "payload_too_large",
         413,
@@ -83,6 +91,14 @@ class ErrorKind(StrEnum):
         "every worker running and the queue full (after a short wait for a place), the "
         "server's pixel budget taken, every gRPC stream taken; or the server starting or "
         "stopping",
+    )
+    STORAGE_UNAVAILABLE = (
+        "storage_unavailable",
+        503,
+        "UNAVAILABLE",
+        EXIT_FAILED,
+        "pick feedback or statistics asked for while the pick-record database cannot be "
+        "reached or written (detection goes on; the server's log says why)",
     )
     DEADLINE_EXCEEDED = (
         "deadline_exceeded",
@@ -122,6 +138,8 @@ def grpc_failure_kind(code_name: str, details: str, sent: str | None) -> ErrorKi
         return ErrorKind(sent)
     except ValueError:
         pass
+    if code_name == "UNAVAILABLE":  # the server sends its own storage_unavailable's kind
+        return ErrorKind.UNREACHABLE
     if code_name == "RESOURCE_EXHAUSTED":
         too_large = "larger than max" in details
         return ErrorKind.PAYLOAD_TOO_LARGE if too_large else ErrorKind.BUSY
@@ -235,3 +253,15 @@ class UnauthenticatedError(GraspdError):
     """The server wants an API key and the request brought none or a wrong one."""
 
     kind = ErrorKind.UNAUTHENTICATED
+
+
+class UnknownRequestError(GraspdError):
+    """Pick feedback names a request id the server has no record of."""
+
+    kind = ErrorKind.UNKNOWN_REQUEST
+
+
+class StorageUnavailableError(GraspdError):
+    """The pick-record database cannot be reached or written."""
+
+    kind = ErrorKind.STORAGE_UNAVAILABLE

@@ -90,6 +90,57 @@ top_k grasps are kept: most answers need only the first batches (a cup patch cos
 
 
 @dataclass(frozen=True)
+class DetectionTrace:
+    """What a detection saw, scored and dropped: for the pick records and the console, never
+    sent to the robot."""
+
+    T_world_bin: np.ndarray
+    """(4, 4) bin -> world."""
+    bin_size_m: tuple[float, float, float]
+    points_bin: np.ndarray
+    """(M, 3) metres, bin frame: the sampled points the scorers scored."""
+    colors: np.ndarray
+    """(M, 3) RGB in 0..1 of those points."""
+    scores: dict[str, np.ndarray]
+    """End effector -> (M,) score of each point (gripper: its best angle); 0 on the support."""
+    dropped: dict[str, dict[str, int]]
+    """End effector -> why candidates examined were not returned (DropCounts.summary)."""
+    grasps: list[GraspPose]
+    """The grasps returned, best first (in the bin frame, whatever frames were asked for)."""
+
+
+class DropCounts:
+    """Why candidates were dropped, each by the first test it failed (tests in the order
+    given)."""
+
+    def __init__(self) -> None:
+        self.examined = 0
+        self.by_test: dict[str, int] = {}
+
+    def keep(self, **tests: np.ndarray | None) -> np.ndarray:
+        """(B,) bool: the candidates passing every test (a None test is not made)."""
+        ok = None
+        for name, passed in tests.items():
+            if passed is None:
+                continue
+            passed = np.asarray(passed, dtype=bool)
+            ok = np.ones_like(passed) if ok is None else ok
+            self.by_test[name] = self.by_test.get(name, 0) + int((ok & ~passed).sum())
+            ok = ok & passed
+        self.examined += len(ok)
+        return ok
+
+    def summary(self, clear: int, kept: int) -> dict[str, int]:
+        """Candidates examined, dropped per test, and `spacing`: clear of every test but too
+        near a better grasp (min_distance_m), or past top_k."""
+        return {"examined": self.examined, **self.by_test, "spacing": clear - kept}
+
+
+Scored = tuple[list[GraspPose], np.ndarray, dict[str, int]]
+"""One end effector's grasps, its (M,) point scores and why candidates were dropped."""
+
+
+@dataclass(frozen=True)
 class LoadedModel:
     card: ModelCard
     network: AffordanceModel
@@ -160,6 +211,12 @@ class Detector:
         """Ranked grasps for one request, in its cell if it names one (the profile completes
         the scene, sets the end effectors and bounds the grasps to its workspace); `deadline` is
         a time.monotonic() value."""
+        return self.detect_traced(request, cell, deadline)[0]
+
+    def detect_traced(
+        self, request: DetectRequest, cell: Cell | None = None, deadline: float | None = None
+    ) -> tuple[DetectResponse, DetectionTrace]:
+        """detect(), and what it saw and dropped (for the pick records and the console)."""
         start = time.perf_counter()
         options = request.options
         wanted = options.end_effectors or list(END_EFFECTORS)
@@ -185,10 +242,12 @@ class Detector:
         timings.update({k: v for k, v in result.timings_ms.items() if k != "total"})
 
         candidates: list[GraspPose] = []
+        point_scores: dict[str, np.ndarray] = {}
+        dropped: dict[str, dict[str, int]] = {}
         for effector in dict.fromkeys(wanted):
             checkpoint(f"{effector} scoring")
             t = time.perf_counter()
-            poses = (
+            poses, point_scores[effector], dropped[effector] = (
                 self._suction(result, effectors.suction, workspace, top_k, spacing, checkpoint)
                 if effector == "suction"
                 else self._gripper(result, effectors.gripper, workspace, top_k, spacing, checkpoint)
@@ -221,7 +280,7 @@ class Detector:
                     f"{effector} scorer random: an evaluation control, not grasp detection"
                 )
         scorers = self.scorers()
-        return DetectResponse(
+        response = DetectResponse(
             request_id=request.request_id or uuid.uuid4().hex[:16],
             grasps=grasps,
             bin=_bin_info(result),
@@ -230,6 +289,17 @@ class Detector:
             warnings=warnings,
             picture_png=picture,
         )
+        i = result.sample
+        trace = DetectionTrace(
+            T_world_bin=result.T_world_bin,
+            bin_size_m=tuple(result.bin_size_m),
+            points_bin=result.points_bin[i],
+            colors=result.colors[i],
+            scores=point_scores,
+            dropped=dropped,
+            grasps=candidates,
+        )
+        return response, trace
 
     def _network_scores(self, effector: str, result: PreprocessResult) -> np.ndarray:
         """The network's (M,) or (16, M) scores on the sampled points, weighted towards the
@@ -249,7 +319,7 @@ class Detector:
         top_k: int,
         spacing: float,
         checkpoint: Checkpoint,
-    ) -> list[GraspPose]:
+    ) -> Scored:
         i = result.sample
         points, normals = result.points_bin[i], result.normals_bin[i]
         if "suction" in self.models:
@@ -264,29 +334,32 @@ class Detector:
         contact = points[order].astype(np.float64)
         tree = cKDTree(result.points_bin[:, :2])
         rotations, clear, kept = [], np.zeros(0, dtype=bool), []
+        dropped = DropCounts()
         for batch in _batches(len(order)):  # best first, until top_k are kept
             checkpoint("suction candidates")
             patch = cup_patches(result.points_bin, contact[batch], cup.diameter_m / 2, tree=tree)
             fitted = np.isfinite(patch.rms_m)[:, None]
             R = suction_rotations(np.where(fitted, patch.normal, normals[order[batch]]))
-            ok = suction_clear_of_walls(contact[batch], R, result.bin_size_m, cup)
-            ok &= patch.rms_m <= cup.seal_tolerance_m  # flat enough under the cup to seal
-            ok &= patch.lip_m <= cup.seal_tolerance_m  # and all round its lip, not over an edge
-            ok &= -R[:, 2, 2] >= np.cos(cup.max_tilt_rad)  # within the arm's reach
-            if workspace is not None:
-                ok &= workspace.contains(contact[batch])
+            ok = dropped.keep(
+                walls=suction_clear_of_walls(contact[batch], R, result.bin_size_m, cup),
+                # flat enough under the cup to seal, and all round its lip, not over an edge
+                seal=(patch.rms_m <= cup.seal_tolerance_m) & (patch.lip_m <= cup.seal_tolerance_m),
+                reach=-R[:, 2, 2] >= np.cos(cup.max_tilt_rad),  # within the arm's reach
+                workspace=None if workspace is None else workspace.contains(contact[batch]),
+            )
             rotations.append(R)
             clear = np.concatenate([clear, ok])
             kept = spread_out(contact, np.flatnonzero(clear), spacing, top_k)
             if len(kept) == top_k:
                 break
         R = np.concatenate(rotations) if rotations else np.zeros((0, 3, 3))
-        return [
+        poses = [
             GraspPose(
                 "suction", float(scores[order[j]]), make_transform(R[j], contact[j]), contact[j]
             )
             for j in kept
         ]
+        return poses, scores, dropped.summary(int(clear.sum()), len(kept))
 
     def _gripper(
         self,
@@ -296,7 +369,7 @@ class Detector:
         top_k: int,
         spacing: float,
         checkpoint: Checkpoint,
-    ) -> list[GraspPose]:
+    ) -> Scored:
         i = result.sample
         points = result.points_bin[i]
         grid, height = occupancy_heightmap(result.points_bin, result.bin_size_m)
@@ -315,23 +388,25 @@ class Detector:
         theta = gripper_angle_rad(k, GRIPPER_ANGLES).astype(np.float64)
         centre, width = np.zeros((0, 3)), np.zeros(0)
         clear, kept = np.zeros(0, dtype=bool), []
+        dropped = DropCounts()
         for batch in _batches(len(flat)):  # best first, until top_k are kept
             checkpoint("gripper candidates")
             opening = gripper_opening(height, grid, contact[batch], theta[batch], gripper)
-            ok = gripper_clear_of_walls(
-                opening.centre_bin, theta[batch], opening.width_m, result.bin_size_m, gripper
+            ok = dropped.keep(
+                walls=gripper_clear_of_walls(
+                    opening.centre_bin, theta[batch], opening.width_m, result.bin_size_m, gripper
+                ),
+                depth=opening.depth_m >= gripper.min_depth_m,
+                friction=opening.holds(gripper.friction),  # no finger slides off its face
+                workspace=None if workspace is None else workspace.contains(contact[batch]),
             )
-            ok &= opening.depth_m >= gripper.min_depth_m
-            ok &= opening.holds(gripper.friction)  # no finger slides off its face
-            if workspace is not None:
-                ok &= workspace.contains(contact[batch])
             centre = np.concatenate([centre, opening.centre_bin])
             width = np.concatenate([width, opening.width_m])
             clear = np.concatenate([clear, ok])
             kept = spread_out(centre, np.flatnonzero(clear), spacing, top_k)
             if len(kept) == top_k:
                 break
-        return [
+        poses = [
             GraspPose(
                 "gripper",
                 float(scores[k[j], m[j]]),
@@ -342,6 +417,7 @@ class Detector:
             )
             for j in kept
         ]
+        return poses, scores.max(axis=0), dropped.summary(int(clear.sum()), len(kept))
 
 
 def _batches(count: int):

@@ -1,5 +1,5 @@
 """What the HTTP and gRPC interfaces share: the detector, the cell profiles, the work queue,
-metrics, the API key, readiness, deadlines and one log line per request."""
+metrics, the pick records, the API key, readiness, deadlines and one log line per request."""
 
 from __future__ import annotations
 
@@ -8,8 +8,16 @@ import logging
 import threading
 import time
 from concurrent.futures import Future
+from dataclasses import dataclass
 
-from service.api.schemas import DetectOptions, DetectRequest, DetectResponse
+from service.api.schemas import (
+    DetectOptions,
+    DetectRequest,
+    DetectResponse,
+    FeedbackRequest,
+    FeedbackResponse,
+)
+from service.core.cell import Cell
 from service.core.errors import (
     BIN_FIT_SUSPECT,
     BusyError,
@@ -17,10 +25,11 @@ from service.core.errors import (
     GraspdError,
     PayloadTooLargeError,
 )
-from service.grasping.detector import Detector, request_pixels
+from service.grasping.detector import DetectionTrace, Detector, request_pixels
 from service.serve.cells import CellRegistry
 from service.serve.job_queue import JobQueue, Place
 from service.serve.metrics import Metrics
+from service.serve.pick_records import Recorder
 from service.serve.settings import ServerSettings
 
 ANSWER_MARGIN_S = 0.05
@@ -33,6 +42,16 @@ log = logging.getLogger("graspd.server")
 CLIENT_DISCONNECTED = "client_disconnected"
 """Outcome of a request whose client went away before sending all of it: not the server's
 fault, and not an error kind (no answer reaches anyone)."""
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A finished detection: the answer, what it saw, and the cell it ran in."""
+
+    request: DetectRequest
+    response: DetectResponse
+    trace: DetectionTrace
+    cell: Cell | None
 
 
 class GraspService:
@@ -51,6 +70,7 @@ class GraspService:
         )
         self.cells = CellRegistry(settings.cells)
         self.queue = JobQueue(settings.workers, settings.queue, settings.pixels_in_flight)
+        self.records = Recorder(settings, self.metrics.record_dropped)
 
     def authorized(self, key: str | None) -> bool:
         """True when no key is configured or `key` is it."""
@@ -94,26 +114,59 @@ class GraspService:
                 f"the scene's views have {pixels / 1e6:.1f} megapixels together, over the "
                 f"{limit / 1e6:.1f} a request may have (--max-request-megapixels)"
             )
-        future = place.submit(self.detector.detect, request, cell, deadline=deadline, pixels=pixels)
+        future = place.submit(self._detect, request, cell, deadline=deadline, pixels=pixels)
         self.metrics.in_flight.set(self.queue.in_flight)
         future.add_done_callback(lambda _: self.metrics.in_flight.set(self.queue.in_flight))
         return future
+
+    def _detect(
+        self, request: DetectRequest, cell: Cell | None, deadline: float | None = None
+    ) -> Detection:
+        response, trace = self.detector.detect_traced(request, cell, deadline)
+        return Detection(request, response, trace, cell)
+
+    def feedback(self, report: FeedbackRequest) -> FeedbackResponse:
+        """Store what the robot did with a grasp; UnknownRequestError, RequestError (a rank
+        not returned) or StorageUnavailableError when it cannot."""
+        stored = self.records.feedback(report)
+        self.metrics.pick(stored)
+        log.info(
+            "feedback",
+            extra={
+                "request_id": stored.request_id,
+                "rank": stored.rank,
+                "cell": stored.cell,
+                "outcome": stored.outcome,
+                "replaced": stored.replaced,
+            },
+        )
+        return stored
 
     def record(
         self,
         interface: str,
         request_id: str,
         started: float,
-        response: DetectResponse | None = None,
+        detection: Detection | None = None,
         error: GraspdError | None = None,
         cell: str = "",
         outcome: str | None = None,
     ) -> None:
-        """Metrics and one log line per request: the response, the error, or an `outcome`
-        that is neither (CLIENT_DISCONNECTED); none of them is an internal error."""
+        """Metrics, the pick record and one log line per request: the detection, the error,
+        or an `outcome` that is neither (CLIENT_DISCONNECTED); none of them is an internal
+        error."""
         seconds = time.perf_counter() - started
-        if response is not None:
+        if detection is not None:
+            response = detection.response
             self.metrics.ok(interface, seconds, response.timings_ms)
+            self.records.record(
+                interface,
+                detection.request,
+                detection.cell,
+                response,
+                detection.trace,
+                seconds * 1000,
+            )
             log.info(
                 "detect",
                 extra={

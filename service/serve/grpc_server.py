@@ -1,8 +1,8 @@
-"""The gRPC interface (graspd.v1, proto/graspd/v1/graspd.proto): Detect, DetectStream, the
-standard health service and server reflection. Requests are validated by the same pydantic
-schemas as HTTP ones (service.api.proto_convert). An error answers its kind's status code
-(service.core.errors.ErrorKind), details "KIND: message", and the kind in the trailing
-metadata `graspd-error-kind`; in a stream, a result carrying the error."""
+"""The gRPC interface (graspd.v1, proto/graspd/v1/graspd.proto): Detect, DetectStream,
+Feedback, the standard health service and server reflection. Requests are validated by the
+same pydantic schemas as HTTP ones (service.api.proto_convert). An error answers its kind's
+status code (service.core.errors.ErrorKind), details "KIND: message", and the kind in the
+trailing metadata `graspd-error-kind`; in a stream, a result carrying the error."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from grpc_reflection.v1alpha import reflection
 from service.api.headers import API_KEY_METADATA, ERROR_KIND_METADATA
 from service.api.pb.graspd.v1 import graspd_pb2
 from service.api.proto_convert import from_proto, parse_proto, to_proto
-from service.api.schemas import DetectRequest, DetectResponse
+from service.api.schemas import DetectRequest, DetectResponse, FeedbackRequest
 from service.core.errors import BusyError, DeadlineExceededError, ErrorKind, GraspdError
 from service.serve.grasp_service import GraspService
 
@@ -111,7 +111,7 @@ class _Servicer:
                 request = from_proto(message, DetectRequest)
                 future = self.service.submit(place, request, deadline)
             try:
-                response = future.result(timeout=max(deadline - time.monotonic(), 0.0))
+                detection = future.result(timeout=max(deadline - time.monotonic(), 0.0))
             except futures.TimeoutError:
                 raise DeadlineExceededError("the request's deadline passed") from None
         except GraspdError as exc:
@@ -121,14 +121,22 @@ class _Servicer:
             log.exception("internal error", extra={"request_id": request_id})
             self.service.record(interface, request_id, started, cell=cell)
             raise GraspdError("internal error (logged by the server)") from exc
-        self.service.record(interface, request_id, started, response=response, cell=cell)
-        return response
+        self.service.record(interface, request_id, started, detection=detection, cell=cell)
+        return detection.response
 
     def Detect(self, request, context):  # noqa: N802 (the proto's method name)
         try:
             return to_proto(self._run(request, context, "grpc"), graspd_pb2.DetectResponse)
         except GraspdError as exc:
             abort(context, exc.kind, str(exc))
+
+    def Feedback(self, raw, context):  # noqa: N802 (the proto's method name)
+        try:
+            report = from_proto(parse_proto(raw, graspd_pb2.FeedbackRequest), FeedbackRequest)
+            stored = self.service.feedback(report)
+        except GraspdError as exc:
+            abort(context, exc.kind, str(exc))
+        return to_proto(stored, graspd_pb2.FeedbackResponse)
 
     def DetectStream(  # noqa: N802 (the proto's method name)
         self, request_iterator, context
@@ -178,6 +186,10 @@ def _handlers(servicer: _Servicer) -> grpc.GenericRpcHandler:
             "DetectStream": grpc.stream_stream_rpc_method_handler(
                 servicer.DetectStream,
                 response_serializer=graspd_pb2.StreamResult.SerializeToString,
+            ),
+            "Feedback": grpc.unary_unary_rpc_method_handler(
+                servicer.Feedback,
+                response_serializer=graspd_pb2.FeedbackResponse.SerializeToString,
             ),
         },
     )

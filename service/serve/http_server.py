@@ -1,6 +1,7 @@
 """The HTTP interface (FastAPI): POST /v1/detect (JSON with base64 images, or a multipart
-upload of scene.json and its image files), GET /v1/models and /v1/cells, and the open /healthz,
-/readyz and /metrics. Routes only translate: the GraspService does the work.
+upload of scene.json and its image files), POST /v1/feedback, GET /v1/stats,
+/v1/requests/{id}, /v1/models and /v1/cells, the open /healthz, /readyz and /metrics, and the
+console (service.console). Routes only translate: the GraspService does the work.
 
 Every error answers `{"error": {"kind", "message"}}` with its kind's HTTP status
 (service.core.errors.ErrorKind); a client's mistake is never a 500.
@@ -13,32 +14,40 @@ import logging
 import time
 from typing import Annotated
 
-from fastapi import APIRouter, Depends, FastAPI, Request
+from fastapi import APIRouter, Depends, FastAPI, Path, Query, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import JSONResponse, Response
+from fastapi.responses import JSONResponse, RedirectResponse, Response
 from pydantic import BaseModel, Field
+from sqlalchemy.exc import SQLAlchemyError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 
-from service.api.headers import API_KEY_HEADER
+from service.api.headers import API_KEY_HEADER, presented_key
 from service.api.schemas import (
     DetectOptions,
     DetectRequest,
     DetectResponse,
     Error,
     ErrorResponse,
+    FeedbackRequest,
+    FeedbackResponse,
     ScorerInfo,
+    Stats,
 )
+from service.console.routes import ROOT as CONSOLE_ROOT
+from service.console.routes import ConsoleBackend, create_console
 from service.core.errors import (
     DeadlineExceededError,
     ErrorKind,
     GraspdError,
     PayloadTooLargeError,
     UnauthenticatedError,
+    UnknownRequestError,
 )
 from service.core.scene import SceneSpec
 from service.grasping.model_card import ModelCard
+from service.records.summary import RequestSummary
 from service.serve.cells import CellEntry
 from service.serve.grasp_service import CLIENT_DISCONNECTED, GraspService
 from service.serve.http_requests import read_request, timeout_s
@@ -99,17 +108,9 @@ def get_service(request: Request) -> GraspService:
 Service = Annotated[GraspService, Depends(get_service)]
 
 
-def presented_key(request: Request) -> str | None:
-    """The API key a request brings (X-API-Key, or Authorization: Bearer), if any."""
-    auth = request.headers.get("authorization", "")
-    return request.headers.get(API_KEY_HEADER) or (
-        auth[7:] if auth.lower().startswith("bearer ") else None
-    )
-
-
 def require_api_key(request: Request, service: Service) -> None:
     """Refuse the request unless it brings the configured key (none configured: all pass)."""
-    if not service.authorized(presented_key(request)):
+    if not service.authorized(presented_key(request.headers)):
         error = UnauthenticatedError(f"missing or wrong API key (header {API_KEY_HEADER})")
         service.record("http", "", time.perf_counter(), error=error)
         raise error
@@ -190,6 +191,43 @@ async def cells(service: Service) -> Cells:
     return Cells(folder=str(service.cells.folder or ""), cells=service.cells.entries())
 
 
+@detection.post("/v1/feedback", response_model=FeedbackResponse)
+def feedback(report: FeedbackRequest, service: Service) -> FeedbackResponse:
+    """What the robot did with one grasp of an answered request: picked, dropped, missed,
+    collision or not_attempted. A second report of the same grasp replaces the first. 404
+    unknown_request for a request id not recorded (or past --retention-days); 503
+    storage_unavailable while the database cannot be had (detection goes on)."""
+    return service.feedback(report)
+
+
+@detection.get("/v1/stats", response_model=Stats)
+def stats(
+    service: Service,
+    cell: Annotated[str | None, Query(max_length=64, description="one cell only")] = None,
+    hours: Annotated[
+        float | None, Query(gt=0, le=87_600, description="the last hours only (default: all kept)")
+    ] = None,
+) -> Stats:
+    """Per cell and per scorer of each end effector: requests, pick reports by outcome, the
+    success rate (picked over attempts) with its 95 % Wilson interval, latency percentiles."""
+    window_s = (hours or service.settings.retention_days * 24) * 3600
+    return service.records.store().stats(time.time() - window_s, cell)
+
+
+@detection.get("/v1/requests/{request_id}", response_model=RequestSummary)
+def request_summary(
+    request_id: Annotated[str, Path(max_length=128)], service: Service
+) -> RequestSummary:
+    """What was recorded of an answered request: its grasps (bin frame), bin fit, timings,
+    scorers, warnings and why candidates were dropped."""
+    summary = service.records.store().summary(request_id)
+    if summary is None:
+        raise UnknownRequestError(
+            f"request_id {request_id!r}: no answered request of that id is recorded"
+        )
+    return summary
+
+
 @detection.post(
     DETECT_PATH,
     response_model=DetectResponse,
@@ -214,7 +252,7 @@ async def detect(request: Request, service: Service) -> Response:
         request_id, cell = detect_request.request_id, detect_request.cell
         future = service.submit(place, detect_request, deadline)
         try:
-            response = await asyncio.wait_for(
+            detection = await asyncio.wait_for(
                 asyncio.wrap_future(future), timeout=max(deadline - time.monotonic(), 0.0)
             )
         except TimeoutError:
@@ -229,8 +267,9 @@ async def detect(request: Request, service: Service) -> Response:
         log.exception("internal error", extra={"request_id": request_id})
         service.record("http", request_id, started, cell=cell)
         return error_response(ErrorKind.INTERNAL, "internal error (logged by the server)")
-    service.record("http", request_id, started, response=response, cell=cell)
-    return Response(response.model_dump_json(exclude_none=True), media_type="application/json")
+    service.record("http", request_id, started, detection=detection, cell=cell)
+    body = detection.response.model_dump_json(exclude_none=True)
+    return Response(body, media_type="application/json")
 
 
 class _Admission:
@@ -264,7 +303,7 @@ class _Admission:
         if scope["method"] != "POST" or scope["path"] != DETECT_PATH:
             return await self.app(scope, limited, send)
         request = Request(scope)
-        if not self.service.authorized(presented_key(request)):  # its 401 needs no place
+        if not self.service.authorized(presented_key(request.headers)):  # its 401 needs no place
             return await self.app(scope, limited, send)
         try:
             deadline = self.service.deadline(timeout_s(request))
@@ -293,6 +332,19 @@ def create_app(service: GraspService) -> FastAPI:
     app.add_middleware(_Admission, limit=service.settings.max_request_bytes, service=service)
     app.include_router(health)
     app.include_router(detection)
+    app.include_router(create_console(_console_backend(service)))
+
+    @app.get("/", include_in_schema=False)
+    async def home() -> RedirectResponse:
+        return RedirectResponse(CONSOLE_ROOT)
+
+    @app.exception_handler(SQLAlchemyError)
+    async def storage_error(_request: Request, exc: SQLAlchemyError) -> JSONResponse:
+        log.error("pick-record database failed", extra={"error": str(exc)[:300]})
+        return error_response(
+            ErrorKind.STORAGE_UNAVAILABLE,
+            f"the pick-record database failed: {str(exc).splitlines()[0][:200]}",
+        )
 
     @app.exception_handler(GraspdError)
     async def graspd_error(_request: Request, exc: GraspdError) -> JSONResponse:
@@ -300,9 +352,7 @@ def create_app(service: GraspService) -> FastAPI:
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
-        return error_response(
-            ErrorKind.INVALID_REQUEST, "; ".join(str(e.get("msg")) for e in exc.errors())
-        )
+        return error_response(ErrorKind.INVALID_REQUEST, "; ".join(map(_problem, exc.errors())))
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
@@ -314,6 +364,29 @@ def create_app(service: GraspService) -> FastAPI:
 
     app.openapi = lambda: _openapi(app)
     return app
+
+
+def _problem(error: dict) -> str:
+    """One validation problem, naming where it is (`rank: ...`, `query.hours: ...`)."""
+    where = [str(p) for p in error.get("loc", ()) if p != "body"]
+    return f"{'.'.join(where)}: {error.get('msg')}" if where else str(error.get("msg"))
+
+
+def _console_backend(service: GraspService) -> ConsoleBackend:
+    """What the console reads from this server."""
+    settings = service.settings
+    return ConsoleBackend(
+        store=service.records.store,
+        profiles=lambda: [
+            (e.name, f"{e.container}; {e.pose}" if e.loaded else f"not served: {e.error}")
+            for e in service.cells.entries()
+        ],
+        authorized=service.authorized,
+        key_required=settings.api_key is not None,
+        retention_days=settings.retention_days,
+        cells_folder=settings.cells,
+        max_request_pixels=settings.max_request_pixels,
+    )
 
 
 def _openapi(app: FastAPI) -> dict:

@@ -1,9 +1,11 @@
 """Prometheus metrics of one server: requests by interface and outcome, latency per request
-and per pipeline stage, errors by kind."""
+and per pipeline stage, errors by kind, pick feedback, pick records not written."""
 
 from __future__ import annotations
 
 from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
+
+from service.api.schemas import FeedbackResponse
 
 BUCKETS_S = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 2.5, 5.0, 10.0)
 
@@ -35,6 +37,19 @@ class Metrics:
             buckets=BUCKETS_S,
             registry=self.registry,
         )
+        self.picks = Counter(
+            "graspd_picks",
+            "Pick feedback by cell, outcome and scorer (model name, or baseline / random)",
+            ["cell", "outcome", "scorer"],
+            registry=self.registry,
+        )
+        self.records_dropped = Counter(
+            "graspd_records_dropped",
+            "Answered requests whose pick record was not written, by reason (queue_full, "
+            "database, error)",
+            ["reason"],
+            registry=self.registry,
+        )
         self.in_flight = Gauge(
             "graspd_in_flight", "Requests running or queued", registry=self.registry
         )
@@ -49,6 +64,13 @@ class Metrics:
     def error(self, interface: str, kind: str) -> None:
         self.requests.labels(interface, kind).inc()
         self.errors.labels(kind).inc()
+
+    def pick(self, stored: FeedbackResponse) -> None:
+        scorer = stored.scorer.model or stored.scorer.scorer
+        self.picks.labels(stored.cell, stored.outcome, scorer).inc()
+
+    def record_dropped(self, reason: str) -> None:
+        self.records_dropped.labels(reason).inc()
 
     def exposition(self) -> bytes:
         """The text exposition format."""

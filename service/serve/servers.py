@@ -79,6 +79,7 @@ class Servers:
         self._http_thread.join(self.settings.grace_s + 5)
         grpc_done.wait(self.settings.grace_s + 5)
         self.service.queue.shutdown()
+        self.service.records.close()
         log.info("stopped")
 
 

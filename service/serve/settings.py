@@ -98,6 +98,31 @@ class ServerSettings(BaseSettings):
     grpc_tls_client_ca: Path | None = Field(
         None, description="PEM CA: require client certificates signed by it (mutual TLS)"
     )
+    data_dir: Path = Field(
+        Path("graspd-data"),
+        description="folder of the pick-record database (SQLite, graspd.sqlite3) unless "
+        "--database-url names another; checked at start-up: created, writable, with free space",
+    )
+    database_url: str | None = Field(
+        None,
+        description="SQLAlchemy URL of the pick-record database, e.g. postgresql://... for "
+        "several replicas; unreachable at start-up or later: detection goes on, feedback "
+        "answers 503 and the log says why",
+    )
+    retention_days: float = Field(
+        30.0, gt=0, le=3650, description="request records older than this are deleted"
+    )
+    record_images: bool = Field(
+        False,
+        description="keep the uploaded images of requests that name no cell (a cell's profile "
+        "says for its own: recording.images); for the console's pictures",
+    )
+    min_free_disk_mb: float = Field(
+        200.0,
+        ge=0,
+        description="--data-dir must have this much free at start-up: a nearly full disk is "
+        "refused then, not found out by a failing write later",
+    )
     warmup: bool = Field(True, description="detect on the bundled sample scene before ready")
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 

@@ -17,13 +17,13 @@ from service.api.schemas import DetectOptions
 from service.client import ClientError, GraspdClient, load_request
 from service.core.config import EndEffectorConfig
 from service.core.geometry import invert
+from service.core.proportion import wilson
 from service.core.scene import load_scene
 from service.grasping.detector import pose_matrix
 from service.grasping.drawing import draw_grasps, project
 from service.grasping.grasp_geometry import GraspPose
 from training.data.dataset import EVAL_SPLITS, dataset_end_effectors, folders_by_split
 from training.eval.pick_judge import CAUSES, JudgeRules, judge_grasp
-from training.eval.precision import wilson
 from training.progress import Progress
 from training.sim.truth import SceneTruth
 

@@ -20,12 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from service.core.proportion import wilson
 from training.data.annotation_tools import BAD, GOOD, NEUTRAL
 
 TOP_PERCENT = (1, 2, 5, 10, 20, 30, 50)
 """Points of the curve: the best p % of each scene's points."""
-WILSON_Z = 1.959964
-"""The normal quantile of a two-sided 95 % interval."""
 
 
 def ranking(scores: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -36,17 +35,6 @@ def ranking(scores: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 def top_count(percent: float, n: int) -> int:
     """How many of n points the best `percent` % are: ceil(p % x n), at least 1."""
     return max(1, math.ceil(percent / 100 * n - 1e-9))
-
-
-def wilson(successes: float, trials: float, z: float = WILSON_Z) -> tuple[float, float] | None:
-    """The Wilson score interval of a binomial proportion; None without trials."""
-    if trials <= 0:
-        return None
-    p = successes / trials
-    centre = p + z * z / (2 * trials)
-    spread = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials))
-    scale = 1 + z * z / trials
-    return max(0.0, (centre - spread) / scale), min(1.0, (centre + spread) / scale)
 
 
 @dataclass

@@ -83,7 +83,14 @@ spec:
             - name: cells
               mountPath: /cells
               readOnly: true
+            - name: records
+              mountPath: /var/lib/graspd
       volumes:
         - name: cells
           configMap:
             name: graspd-cells
+        # Each replica's own pick records (SQLite), lost with the pod: for statistics across
+        # replicas and restarts set GRASPD_DATABASE_URL to one PostgreSQL (deploy/kubernetes/README.md).
+        - name: records
+          emptyDir:
+            sizeLimit: 2Gi

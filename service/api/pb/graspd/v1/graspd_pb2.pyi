@@ -202,3 +202,33 @@ class StreamResult(_message.Message):
     result: DetectResponse
     error: Error
     def __init__(self, request_id: _Optional[str] = ..., result: _Optional[_Union[DetectResponse, _Mapping]] = ..., error: _Optional[_Union[Error, _Mapping]] = ...) -> None: ...
+
+class FeedbackRequest(_message.Message):
+    __slots__ = ("request_id", "rank", "outcome", "note")
+    REQUEST_ID_FIELD_NUMBER: _ClassVar[int]
+    RANK_FIELD_NUMBER: _ClassVar[int]
+    OUTCOME_FIELD_NUMBER: _ClassVar[int]
+    NOTE_FIELD_NUMBER: _ClassVar[int]
+    request_id: str
+    rank: int
+    outcome: str
+    note: str
+    def __init__(self, request_id: _Optional[str] = ..., rank: _Optional[int] = ..., outcome: _Optional[str] = ..., note: _Optional[str] = ...) -> None: ...
+
+class FeedbackResponse(_message.Message):
+    __slots__ = ("request_id", "rank", "outcome", "end_effector", "cell", "replaced", "scorer")
+    REQUEST_ID_FIELD_NUMBER: _ClassVar[int]
+    RANK_FIELD_NUMBER: _ClassVar[int]
+    OUTCOME_FIELD_NUMBER: _ClassVar[int]
+    END_EFFECTOR_FIELD_NUMBER: _ClassVar[int]
+    CELL_FIELD_NUMBER: _ClassVar[int]
+    REPLACED_FIELD_NUMBER: _ClassVar[int]
+    SCORER_FIELD_NUMBER: _ClassVar[int]
+    request_id: str
+    rank: int
+    outcome: str
+    end_effector: str
+    cell: str
+    replaced: bool
+    scorer: ScorerInfo
+    def __init__(self, request_id: _Optional[str] = ..., rank: _Optional[int] = ..., outcome: _Optional[str] = ..., end_effector: _Optional[str] = ..., cell: _Optional[str] = ..., replaced: _Optional[bool] = ..., scorer: _Optional[_Union[ScorerInfo, _Mapping]] = ...) -> None: ...

@@ -44,6 +44,11 @@ class GraspdStub:
                 request_serializer=service_dot_api_dot_pb_dot_graspd_dot_v1_dot_graspd__pb2.DetectRequest.SerializeToString,
                 response_deserializer=service_dot_api_dot_pb_dot_graspd_dot_v1_dot_graspd__pb2.StreamResult.FromString,
                 _registered_method=True)
+        self.Feedback = channel.unary_unary(
+                '/graspd.v1.Graspd/Feedback',
+                request_serializer=service_dot_api_dot_pb_dot_graspd_dot_v1_dot_graspd__pb2.FeedbackRequest.SerializeToString,
+                response_deserializer=service_dot_api_dot_pb_dot_graspd_dot_v1_dot_graspd__pb2.FeedbackResponse.FromString,
+                _registered_method=True)
 
 
 class GraspdServicer:
@@ -64,6 +69,13 @@ class GraspdServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def Feedback(self, request, context):
+        """What the robot did with one grasp of an answered request (as POST /v1/feedback).
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_GraspdServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -76,6 +88,11 @@ def add_GraspdServicer_to_server(servicer, server):
                     servicer.DetectStream,
                     request_deserializer=service_dot_api_dot_pb_dot_graspd_dot_v1_dot_graspd__pb2.DetectRequest.FromString,
                     response_serializer=service_dot_api_dot_pb_dot_graspd_dot_v1_dot_graspd__pb2.StreamResult.SerializeToString,
+            ),
+            'Feedback': grpc.unary_unary_rpc_method_handler(
+                    servicer.Feedback,
+                    request_deserializer=service_dot_api_dot_pb_dot_graspd_dot_v1_dot_graspd__pb2.FeedbackRequest.FromString,
+                    response_serializer=service_dot_api_dot_pb_dot_graspd_dot_v1_dot_graspd__pb2.FeedbackResponse.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -132,6 +149,33 @@ class Graspd:
             '/graspd.v1.Graspd/DetectStream',
             service_dot_api_dot_pb_dot_graspd_dot_v1_dot_graspd__pb2.DetectRequest.SerializeToString,
             service_dot_api_dot_pb_dot_graspd_dot_v1_dot_graspd__pb2.StreamResult.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def Feedback(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/graspd.v1.Graspd/Feedback',
+            service_dot_api_dot_pb_dot_graspd_dot_v1_dot_graspd__pb2.FeedbackRequest.SerializeToString,
+            service_dot_api_dot_pb_dot_graspd_dot_v1_dot_graspd__pb2.FeedbackResponse.FromString,
             options,
             channel_credentials,
             insecure,
