@@ -19,11 +19,11 @@ WORKDIR /app
 COPY pyproject.toml README.md ./
 COPY service ./service
 COPY models ./models
-# The README's install command in a venv, then (GPU variant) onnxruntime swapped for its CUDA
+# The README's install command in a venv (with the PostgreSQL driver for --database-url), then (GPU variant) onnxruntime swapped for its CUDA
 # build of the same version, with the CUDA and cuDNN libraries it loads (its pip extras).
 RUN python3 -m venv /opt/graspd \
     && . /opt/graspd/bin/activate \
-    && pip install --no-cache-dir . \
+    && pip install --no-cache-dir ".[postgres]" \
     && if [ "$VARIANT" = "gpu" ]; then \
          ort=$(python -c "import importlib.metadata as m; print(m.version('onnxruntime'))") \
          && pip uninstall -y onnxruntime \

@@ -57,7 +57,7 @@ def test_dockerfile_installs_like_the_readme_and_serves():
     docker_apt = set(re.search(r"apt-get install -y ([^&\\]+)", docker).group(1).split())
     assert readme_apt - {"python3-venv"} <= docker_apt - {"--no-install-recommends"}
     assert "pip install ." in command
-    assert re.search(r"pip install (--no-cache-dir )?\.\s", docker)
+    assert re.search(r'pip install (--no-cache-dir )?"?\.(\[postgres\])?"?\s', docker)
     assert "ARG VARIANT=cpu" in docker and "onnxruntime-gpu[cuda,cudnn]" in docker
     assert re.search(r"^ARG BASE=\S+\nFROM \$\{BASE\}$", docker, re.M)
     assert 'CMD ["serve"]' in docker and "EXPOSE 8080 50051" in docker

@@ -6,6 +6,7 @@ detection working while feedback answers 503."""
 from __future__ import annotations
 
 import logging
+import os
 import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+from test_records import empty_database
 
 from service.api.schemas import DetectOptions, DetectResponse
 from service.client import ClientError, GraspdClient, load_request
@@ -192,3 +194,22 @@ def test_detection_goes_on_without_the_database(start_servers, sample_scene, tmp
     assert httpx.get(f"{_url(servers)}/v1/stats").status_code == 503
     page = httpx.get(f"{_url(servers)}/console")
     assert page.status_code == 503 and "Pick records unavailable" in page.text
+
+
+@pytest.mark.parametrize("shared", ["data_dir", "GRASPD_TEST_DATABASE_URL"])
+def test_two_replicas_share_one_database(start_servers, sample_scene, tmp_path, shared):
+    """A request answered by one replica gets its feedback through the other (several
+    replicas against one database: one SQLite file on one machine, or e.g. PostgreSQL)."""
+    if shared == "data_dir":
+        where = {"data_dir": tmp_path / "records"}
+    else:
+        url = os.environ.get("GRASPD_TEST_DATABASE_URL")
+        if url is None:
+            pytest.skip("GRASPD_TEST_DATABASE_URL not set (a database to run this on too)")
+        where = {"database_url": empty_database(url)}
+    first, second = (start_servers(warmup=False, **where) for _ in range(2))
+    answer = _detect(first, sample_scene, top_k=1, end_effectors=["suction"])
+    reply = _feedback(second, request_id=answer.request_id, rank=1, outcome="picked")
+    assert reply.status_code == 200, reply.text
+    (row,) = _stats(first)
+    assert (row["requests"], row["picked"]) == (1, 1)

@@ -5,11 +5,13 @@ statistics, and the statistics count attempts with their Wilson interval."""
 
 from __future__ import annotations
 
+import os
 import time
 
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
+from sqlalchemy import create_engine
 
 from service.api.schemas import (
     BinInfo,
@@ -65,9 +67,33 @@ def _record(summary: RequestSummary, scene_days: float = 7) -> PendingRecord:
     return PendingRecord(summary, b"points", images, summary.created_at + scene_days * 86_400)
 
 
+DATABASE_URL = os.environ.get("GRASPD_TEST_DATABASE_URL")
+"""Another database to run these tests on as well (e.g. postgresql+psycopg://...); it is
+emptied first."""
+
+
+def empty_database(url: str) -> str:
+    """`url` with no graspd table in it (the migrations then run from the start)."""
+    engine = create_engine(url)
+    tables.metadata.drop_all(engine)
+    with engine.begin() as db:
+        db.exec_driver_sql("DROP TABLE IF EXISTS alembic_version")
+    engine.dispose()
+    return url
+
+
+@pytest.fixture(params=["sqlite", "GRASPD_TEST_DATABASE_URL"])
+def database_url(request, tmp_path):
+    if request.param == "sqlite":
+        return local_database_url(tmp_path / "records", 0)
+    if DATABASE_URL is None:
+        pytest.skip("GRASPD_TEST_DATABASE_URL not set (a database to run these tests on too)")
+    return empty_database(DATABASE_URL)
+
+
 @pytest.fixture()
-def store(tmp_path):
-    opened = RecordStore(local_database_url(tmp_path / "records", 0))
+def store(database_url):
+    opened = RecordStore(database_url)
     yield opened
     opened.close()
 
@@ -75,8 +101,9 @@ def store(tmp_path):
 def test_the_migrations_make_the_tables_schema(store):
     with store.engine.connect() as db:
         assert compare_metadata(MigrationContext.configure(db), tables.metadata) == []
-    with store.engine.connect() as db:
-        assert db.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+    if store.url.startswith("sqlite"):
+        with store.engine.connect() as db:
+            assert db.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
 
 
 def test_feedback_round_trip_replacement_and_refusals(store):
@@ -97,8 +124,8 @@ def test_feedback_round_trip_replacement_and_refusals(store):
         store.add_feedback(FeedbackRequest(request_id="r1", rank=3, outcome="picked"))
 
 
-def test_records_survive_reopening(tmp_path):
-    url = local_database_url(tmp_path / "records", 0)
+def test_records_survive_reopening(database_url):
+    url = database_url
     first = RecordStore(url)
     first.add_request(_record(_summary("r1")))
     first.add_feedback(FeedbackRequest(request_id="r1", rank=2, outcome="missed", note="plc 7"))

@@ -11,7 +11,7 @@ from alembic import command
 from alembic.config import Config
 from sqlalchemy import create_engine, delete, event, func, insert, select, update
 from sqlalchemy.engine import Engine
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
 from service.api.schemas import ATTEMPTED, FeedbackRequest, FeedbackResponse, Stats
 from service.core.errors import RequestError, UnknownRequestError
@@ -23,6 +23,9 @@ SQLITE_BUSY_TIMEOUT_MS = 10_000
 """How long a SQLite writer waits for another's lock before failing: feedback from many clients
 at once queues for the one writer rather than failing."""
 MIGRATIONS = "service.records:migrations"
+MIGRATION_TRIES = 3
+MIGRATION_RETRY_S = 1.0
+"""Replicas starting together may race to migrate: the losers wait this long and try again."""
 """Where Alembic's scripts are (a package resource, so an installed wheel carries them)."""
 
 
@@ -63,11 +66,20 @@ class RecordStore:
         self._migrate()
 
     def _migrate(self) -> None:
+        """Upgrade to the latest schema; tried again when another replica starting at the
+        same moment migrated first (its DDL then fails here and rolls back)."""
         config = Config()
         config.set_main_option("script_location", MIGRATIONS)
-        with self.engine.begin() as connection:
-            config.attributes["connection"] = connection
-            command.upgrade(config, "head")
+        for attempt in range(MIGRATION_TRIES):
+            try:
+                with self.engine.begin() as connection:
+                    config.attributes["connection"] = connection
+                    command.upgrade(config, "head")
+                return
+            except SQLAlchemyError:
+                if attempt == MIGRATION_TRIES - 1:
+                    raise
+                time.sleep(MIGRATION_RETRY_S)
 
     def close(self) -> None:
         self.engine.dispose()
