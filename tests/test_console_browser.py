@@ -10,6 +10,7 @@ import os
 import shutil
 import time
 from pathlib import Path
+from urllib.parse import quote
 
 import httpx
 import numpy as np
@@ -99,10 +100,14 @@ def test_the_pages_load_and_the_3d_view_renders(start_servers, sample_scene, pag
 
 def test_feedback_from_the_page_and_the_api_is_in_the_statistics(start_servers, sample_scene, page):
     servers = start_servers(warmup=False, api_key="s3cret")
+    odd_id = "cycle 7 <b>'s\" & more"  # a PLC's own id: quoted in links, escaped in pages
     with GraspdClient(_url(servers), api_key="s3cret") as client:
-        answer = client.detect(load_request(sample_scene, DetectOptions(top_k=2)))
+        request = load_request(sample_scene, DetectOptions(top_k=2), request_id=odd_id)
+        answer = client.detect(request)
         client.feedback(answer.request_id, 2, "picked")
-    page.goto(f"{_url(servers)}/console/requests/{answer.request_id}")
+    page.goto(f"{_url(servers)}/console/requests/{quote(odd_id, safe='')}")
+    assert page.title() == f"Request {odd_id} · graspd console"
+    page.wait_for_selector("#cloud[data-ready='1']", timeout=30_000)
     row = page.locator("#grasps tr[data-rank='1']")
     row.locator("select").select_option("dropped")
     row.locator("button").click()

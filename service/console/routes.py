@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from importlib import resources
 from pathlib import Path
+from urllib.parse import quote
 
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.responses import HTMLResponse, JSONResponse, Response
@@ -61,6 +62,7 @@ templates = Jinja2Templates(directory=str(resources.files("service.console") / "
 templates.env.filters["when"] = lambda t: datetime.fromtimestamp(t, UTC).strftime(
     "%Y-%m-%d %H:%M:%S"
 )
+templates.env.filters["segment"] = lambda text: quote(str(text), safe="")
 templates.env.filters["rate"] = lambda r: (
     "-"
     if r.success_rate is None

@@ -20,9 +20,10 @@ const graspd = {
     try { const body = await answer.json(); return body.error.kind + ": " + body.error.message; }
     catch (e) { return "HTTP " + answer.status; }
   },
-  async feedback(button, requestId, rank) {
+  async feedback(button) {
     const row = button.closest("tr");
-    const report = {request_id: requestId, rank: rank,
+    const rank = Number(row.dataset.rank);
+    const report = {request_id: button.closest("table").dataset.request, rank: rank,
                     outcome: row.querySelector("select").value,
                     note: row.querySelector("input[name=note]").value};
     const status = document.getElementById("feedback-status");
