@@ -94,7 +94,7 @@ graspd detect --url "$grpc" --json >"$work/container-grpc.json" || fail "detect 
 # The same commit outside the container: the host's graspd on the same models.
 port_http=$(free_port) port_grpc=$(free_port)
 graspd serve --models "$root/models" --http-port "$port_http" --grpc-port "$port_grpc" \
-    >"$work/host.log" 2>&1 &
+    --data-dir "$work/host-records" >"$work/host.log" 2>&1 &
 host_pid=$!
 wait_ready "http://127.0.0.1:$port_http" 180 || { tail -20 "$work/host.log"; fail "the host's server did not start"; }
 graspd detect --url "http://127.0.0.1:$port_http" --json >"$work/host-http.json"
@@ -129,6 +129,19 @@ for label, a, b in (("container HTTP vs host HTTP", http, host), ("container gRP
     else:
         print(f"same grasps, {label}: {len(a)} grasps, largest difference score {d[0]:.1e}, position {d[1]:.1e} m")
 sys.exit(0 if ok else 1)
+EOF
+
+# Pick feedback into the container's records (its data volume on the read-only file system).
+request_id=$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))["request_id"])' "$work/container-http.json")
+graspd feedback "$request_id" 1 picked --url "$http" >/dev/null || fail "feedback to the container failed"
+python3 - "$http" "$request_id" <<'EOF' || fail "the container's statistics or console do not show the report (above)"
+import json, sys, urllib.request
+http, request_id = sys.argv[1:]
+rows = json.load(urllib.request.urlopen(f"{http}/v1/stats"))["rows"]
+console = urllib.request.urlopen(f"{http}/console").read().decode()
+picked = sum(r["picked"] for r in rows)
+print(f"feedback: request {request_id} rank 1 picked, counted in /v1/stats ({picked} picked); /console lists it: {request_id in console}")
+sys.exit(0 if picked == 1 and request_id in console else 1)
 EOF
 
 t0=$(now)

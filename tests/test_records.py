@@ -11,7 +11,7 @@ import time
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
-from sqlalchemy import create_engine
+from sqlalchemy import MetaData, create_engine
 
 from service.api.schemas import (
     BinInfo,
@@ -24,7 +24,7 @@ from service.api.schemas import (
 from service.core.errors import RequestError, UnknownRequestError
 from service.core.proportion import wilson
 from service.records import tables
-from service.records.stats import StatsInput, pick_stats
+from service.records.stats import LATENCY_STEP, StatsInput, latency_bucket, pick_stats
 from service.records.store import PendingRecord, RecordStore
 from service.records.summary import RecordedGrasp, RequestSummary
 from service.serve.pick_records import StorageStartupError, local_database_url
@@ -75,9 +75,9 @@ emptied first."""
 def empty_database(url: str) -> str:
     """`url` with no graspd table in it (the migrations then run from the start)."""
     engine = create_engine(url)
-    tables.metadata.drop_all(engine)
-    with engine.begin() as db:
-        db.exec_driver_sql("DROP TABLE IF EXISTS alembic_version")
+    found = MetaData()
+    found.reflect(engine)
+    found.drop_all(engine)
     engine.dispose()
     return url
 
@@ -118,6 +118,8 @@ def test_feedback_round_trip_replacement_and_refusals(store):
     again = store.add_feedback(FeedbackRequest(request_id="r1", rank=1, outcome="picked"))
     assert again.replaced and store.count("feedback") == 1
     assert store.reports("r1") == {1: "picked"}
+    suction = next(r for r in store.stats(0).rows if r.end_effector == "suction")
+    assert suction.outcomes == {"picked": 1} and suction.requests == 1  # the drop uncounted
     with pytest.raises(UnknownRequestError, match="'nope'"):
         store.add_feedback(FeedbackRequest(request_id="nope", rank=1, outcome="picked"))
     with pytest.raises(RequestError, match="rank: 3, but request 'r1' returned 2 grasp"):
@@ -148,33 +150,39 @@ def test_retention_deletes_requests_and_scenes_and_keeps_the_statistics(store):
     store.add_request(_record(_summary("week", at=now - 8 * 86_400), scene_days=7))
     store.add_request(_record(_summary("new", at=now)))
     store.add_feedback(FeedbackRequest(request_id="old", rank=1, outcome="picked"), now=now)
-    assert store.purge(now, 9 * 86_400) == (1, 2)  # "old" gone; its and "week"'s scenes too
+    assert store.purge(now, 9 * 86_400, 365 * 86_400) == (1, 2)  # "old" and two scenes gone
     assert store.summary("old") is None and store.summary("week") is not None
     assert store.cloud("week") is None and store.images("week") == {}
     assert store.cloud("new") == b"points" and store.images("new") == {"view.color.png": b"kept"}
-    assert store.count("request_images") == 1
+    assert store.count("request_images") == 1 and store.count("feedback") == 0
     with pytest.raises(UnknownRequestError):
         store.add_feedback(FeedbackRequest(request_id="old", rank=2, outcome="picked"))
-    suction = next(r for r in store.stats(now - 86_400).rows if r.end_effector == "suction")
-    assert (suction.requests, suction.picked) == (1, 1)  # the report outlives its request
+    suction = next(r for r in store.stats(0).rows if r.end_effector == "suction")
+    assert (suction.requests, suction.picked) == (3, 1)  # the statistics outlive the requests
+    store.purge(now, 9 * 86_400, 9.5 * 86_400)
+    suction = next(r for r in store.stats(0).rows if r.end_effector == "suction")
+    assert (suction.requests, suction.picked) == (2, 1)  # ... until their own retention
+    assert [r.requests for r in store.stats(now - 3600).rows] == [1, 1]  # the last hour's
 
 
 def test_the_statistics_count_attempts_with_their_interval():
-    reports = [
-        ("a", "suction", "model", "suction", "v1", outcome, 0.0)
-        for outcome in ["picked"] * 7 + ["dropped", "collision", "not_attempted"]
-    ]
-    requests = [("a", 100.0 * (i + 1), {"suction": SUCTION}) for i in range(4)]
-    rows = pick_stats(StatsInput(requests, reports))
-    with_reports = next(r for r in rows if r.reports)
+    reported = ("a", "suction", "model", "suction", "v1")
+    measured = ("a", "suction", "model", "suction", SUCTION.version)
+    b = latency_bucket
+    counts = StatsInput(
+        requests={measured: 4},
+        latency={measured: {b(100): 1, b(200): 2, b(400): 1}},
+        outcomes={reported: {"picked": 7, "dropped": 1, "collision": 1, "not_attempted": 1}},
+    )
+    with_requests, with_reports = pick_stats(counts)  # sorted: "6ecf..." < "v1"
     assert (with_reports.reports, with_reports.attempts, with_reports.picked) == (10, 9, 7)
     assert with_reports.success_rate == pytest.approx(7 / 9)
     assert with_reports.interval95 == pytest.approx(wilson(7, 9))
-    assert with_reports.requests == 0  # its requests ran another version
-    measured = next(r for r in rows if r.requests)
-    assert (measured.success_rate, measured.interval95) == (None, None)
-    assert measured.latency_ms.p50 == pytest.approx(250.0)
-    assert pick_stats(StatsInput([], [])) == []
+    assert with_reports.requests == 0 and with_reports.latency_ms is None  # another version
+    assert (with_requests.success_rate, with_requests.interval95) == (None, None)
+    p = with_requests.latency_ms  # nearest rank, the upper edge of its bucket: never lower
+    assert 200 <= p.p50 <= 200 * LATENCY_STEP and 400 <= p.p95 == p.p99 <= 400 * LATENCY_STEP
+    assert pick_stats(StatsInput()) == []
 
 
 def test_an_unusable_data_folder_is_refused_at_start_up(tmp_path):

@@ -17,7 +17,7 @@ APPROACH_DRAWN_M = 0.06
 """Length of the approach line drawn above each grasp's contact."""
 EFFECTOR_COLORS = {"suction": "#1f77b4", "gripper": "#d62728"}
 HOURLY_UNTIL_S = 3 * 86_400
-"""Success over time is bucketed by hour over up to three days, by day beyond."""
+"""Success over time is shown per hour over up to three days of reports, per day beyond."""
 LAYOUT_3D = {
     "margin": {"l": 0, "r": 0, "t": 0, "b": 0},
     "scene": {
@@ -146,26 +146,26 @@ def cloud_figure(
     return {"data": traces, "layout": LAYOUT_3D}
 
 
-def success_figure(attempts: list[tuple[float, str]]) -> dict:
-    """Success rate per hour (or day) with its 95 % Wilson interval and the attempts per
-    bucket; `attempts` are (unix seconds, outcome)."""
-    if not attempts:
+def success_figure(hours: list[tuple[float, int, int]]) -> dict:
+    """Success rate per hour (per day beyond HOURLY_UNTIL_S of reports) with its 95 % Wilson
+    interval and the attempts in each; `hours` are (start in unix seconds, attempts, picked)."""
+    if not hours:
         return {"data": [], "layout": {"title": {"text": "no pick reported yet"}}}
-    times = np.array([t for t, _ in attempts])
-    span = times.max() - times.min()
-    bucket_s = 3600.0 if span <= HOURLY_UNTIL_S else 86_400.0
-    keys = np.floor(times / bucket_s) * bucket_s
+    period_s = 3600.0 if hours[-1][0] - hours[0][0] <= HOURLY_UNTIL_S else 86_400.0
+    periods: dict[float, list[int]] = {}
+    for start, attempts, picked in hours:
+        total = periods.setdefault(start // period_s * period_s, [0, 0])
+        total[0] += attempts
+        total[1] += picked
     xs, rates, lows, highs, counts = [], [], [], [], []
-    for key in np.unique(keys):
-        outcomes = [o for (_, o), k in zip(attempts, keys, strict=True) if k == key]
-        n = sum(o in ATTEMPTED for o in outcomes)
-        picked = outcomes.count("picked")
-        low, high = wilson(picked, n)
-        xs.append(datetime.fromtimestamp(key, UTC).isoformat(timespec="minutes"))
-        rates.append(round(picked / n, 4))
-        lows.append(round(picked / n - low, 4))
-        highs.append(round(high - picked / n, 4))
-        counts.append(n)
+    for start, (attempts, picked) in sorted(periods.items()):
+        low, high = wilson(picked, attempts)
+        rate = picked / attempts
+        xs.append(datetime.fromtimestamp(start, UTC).isoformat(timespec="minutes"))
+        rates.append(round(rate, 4))
+        lows.append(round(rate - low, 4))
+        highs.append(round(high - rate, 4))
+        counts.append(attempts)
     return {
         "data": [
             {
@@ -182,9 +182,10 @@ def success_figure(attempts: list[tuple[float, str]]) -> dict:
         "layout": {
             "margin": {"l": 50, "r": 10, "t": 30, "b": 40},
             "title": {
-                "text": f"success per {'hour' if bucket_s == 3600 else 'day'} (95 % interval)"
+                "text": f"success per {'hour' if period_s == 3600 else 'day'} (95 % interval)"
             },
             "yaxis": {"range": [0, 1.05], "tickformat": ".0%"},
+            "xaxis": {"type": "date"},
         },
     }
 

@@ -50,8 +50,9 @@ RECENT_REQUESTS = 50
 """Requests listed on a cell's page."""
 UPLOAD_FILES = 40
 """Most files a commissioning upload may have (scene.json and 16 views' two images)."""
-DROP_TESTS = ("walls", "seal", "reach", "depth", "friction", "workspace", "spacing")
-"""The columns of a request's dropped-candidates table (DropCounts' tests, in their order)."""
+DROP_TESTS = ("examined", "walls", "seal", "reach", "depth", "friction", "workspace", "spacing")
+"""The columns of a request's dropped-candidates table: candidates examined, then DropCounts'
+tests in their order."""
 PLOTLY_JS = resources.files("plotly") / "package_data" / "plotly.min.js"
 STATIC = resources.files("service.console") / "static"
 STATIC_TYPES = {".css": "text/css", ".js": "text/javascript"}
@@ -163,7 +164,7 @@ def create_console(backend: ConsoleBackend) -> APIRouter:
             store = backend.store()
             rows: list[StatsRow] = store.stats(since(), name).rows
             recent = store.recent(name, RECENT_REQUESTS)
-            attempts = store.outcomes_over_time(name, since())
+            hours = store.attempts_by_hour(name, since())
         except (GraspdError, SQLAlchemyError) as exc:
             return page(
                 request,
@@ -186,7 +187,7 @@ def create_console(backend: ConsoleBackend) -> APIRouter:
             title,
             rows=rows,
             recent=recent,
-            success=success_figure(attempts),
+            success=success_figure(hours),
             failures=failures_figure(outcomes),
         )
 

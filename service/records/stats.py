@@ -1,53 +1,69 @@
-"""Pick statistics from recorded rows (pure): per cell and per scorer of each end effector,
-requests, reports by outcome, the success rate with its 95 % Wilson interval and latency
-percentiles."""
+"""Pick statistics from the database's hourly counts (pure): per cell and per scorer of each
+end effector, requests, reports by outcome, the success rate with its 95 % Wilson interval, and
+latency percentiles read from a histogram of geometric buckets."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
-import numpy as np
-
-from service.api.schemas import ATTEMPTED, Percentiles, ScorerInfo, StatsRow
+from service.api.schemas import ATTEMPTED, Percentiles, StatsRow
 from service.core.proportion import wilson
+
+LATENCY_STEP = 1.025
+"""Latency buckets are 2.5 % wide (1 ms to hours in a few hundred buckets); a percentile is the
+upper edge of its bucket, so it is never reported lower than it was, and at most 2.5 % higher."""
+PERCENTILES = (0.50, 0.95, 0.99)
 
 Key = tuple[str, str, str, str, str]
 """(cell, end effector, scorer, model, version)."""
 
 
-@dataclass(frozen=True)
+@dataclass
 class StatsInput:
-    """What the statistics are computed from."""
+    """Grouped counts, by Key."""
 
-    requests: list[tuple[str, float, dict[str, ScorerInfo]]]
-    """(cell, latency in ms, scorer per end effector) of each request."""
-    reports: list[tuple[str, str, str, str, str, str, float]]
-    """(cell, end effector, scorer, model, version, outcome, time) of each report."""
+    requests: dict[Key, int] = field(default_factory=dict)
+    latency: dict[Key, dict[int, int]] = field(default_factory=dict)
+    """Requests per latency_bucket."""
+    outcomes: dict[Key, dict[str, int]] = field(default_factory=dict)
+    """Reports per outcome."""
 
 
-def percentiles(values_ms: list[float]) -> Percentiles | None:
-    if not values_ms:
+def latency_bucket(ms: float) -> int:
+    """The histogram bucket of a latency: [STEP**b, STEP**(b+1)) ms; below 1 ms, bucket 0."""
+    return max(0, math.floor(math.log(max(ms, 1.0)) / math.log(LATENCY_STEP)))
+
+
+def bucket_top_ms(bucket: int) -> float:
+    return round(LATENCY_STEP ** (bucket + 1), 1)
+
+
+def percentiles(histogram: dict[int, int]) -> Percentiles | None:
+    """Nearest-rank percentiles of a latency histogram, as bucket upper edges (ms)."""
+    total = sum(histogram.values())
+    if not total:
         return None
-    p50, p95, p99 = np.percentile(np.asarray(values_ms, float), [50, 95, 99])
-    return Percentiles(p50=round(p50, 1), p95=round(p95, 1), p99=round(p99, 1))
+    values, seen = [], 0
+    buckets = sorted(histogram.items())
+    wanted = iter(PERCENTILES)
+    q = next(wanted)
+    for bucket, n in buckets:
+        seen += n
+        while q is not None and seen >= math.ceil(q * total):
+            values.append(bucket_top_ms(bucket))
+            q = next(wanted, None)
+    p50, p95, p99 = values
+    return Percentiles(p50=p50, p95=p95, p99=p99)
 
 
-def pick_stats(rows: StatsInput) -> list[StatsRow]:
+def pick_stats(counts: StatsInput) -> list[StatsRow]:
     """One StatsRow per (cell, end effector, scorer, model, version) seen, sorted by key."""
-    latency: dict[Key, list[float]] = {}
-    for cell, ms, scorers in rows.requests:
-        for effector, info in scorers.items():
-            key = (cell, effector, info.scorer, info.model, info.version)
-            latency.setdefault(key, []).append(ms)
-    outcomes: dict[Key, dict[str, int]] = {}
-    for cell, effector, scorer, model, version, outcome, _ in rows.reports:
-        counts = outcomes.setdefault((cell, effector, scorer, model, version), {})
-        counts[outcome] = counts.get(outcome, 0) + 1
     result = []
-    for key in sorted(set(latency) | set(outcomes)):
-        counts = outcomes.get(key, {})
-        attempts = sum(n for o, n in counts.items() if o in ATTEMPTED)
-        picked = counts.get("picked", 0)
+    for key in sorted(set(counts.requests) | set(counts.outcomes)):
+        outcomes = counts.outcomes.get(key, {})
+        attempts = sum(n for o, n in outcomes.items() if o in ATTEMPTED)
+        picked = outcomes.get("picked", 0)
         cell, effector, scorer, model, version = key
         result.append(
             StatsRow(
@@ -56,14 +72,14 @@ def pick_stats(rows: StatsInput) -> list[StatsRow]:
                 scorer=scorer,
                 model=model,
                 version=version,
-                requests=len(latency.get(key, [])),
-                reports=sum(counts.values()),
+                requests=counts.requests.get(key, 0),
+                reports=sum(outcomes.values()),
                 attempts=attempts,
                 picked=picked,
                 success_rate=picked / attempts if attempts else None,
                 interval95=wilson(picked, attempts),
-                outcomes=dict(sorted(counts.items())),
-                latency_ms=percentiles(latency.get(key, [])),
+                outcomes=dict(sorted(outcomes.items())),
+                latency_ms=percentiles(counts.latency.get(key, {})),
             )
         )
     return result

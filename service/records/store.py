@@ -9,14 +9,14 @@ from dataclasses import dataclass
 
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import create_engine, delete, event, func, insert, select, update
+from sqlalchemy import and_, create_engine, delete, event, func, insert, select, update
 from sqlalchemy.engine import Engine
 from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
 from service.api.schemas import ATTEMPTED, FeedbackRequest, FeedbackResponse, Stats
 from service.core.errors import RequestError, UnknownRequestError
 from service.records import tables
-from service.records.stats import StatsInput, pick_stats
+from service.records.stats import StatsInput, latency_bucket, pick_stats
 from service.records.summary import RequestSummary
 
 SQLITE_BUSY_TIMEOUT_MS = 10_000
@@ -99,6 +99,12 @@ class RecordStore:
                     scene_expires_at=record.scene_expires_at,
                 )
             ).inserted_primary_key[0]
+            hour = _hour(s.created_at)
+            for effector, info in s.scorers.items():
+                key = {"hour": hour, "cell": s.cell, "end_effector": effector, **info.model_dump()}
+                _count(db, tables.hourly_stats, key, {"requests": 1})
+                bucket = {"bucket": latency_bucket(s.latency_ms)}
+                _count(db, tables.hourly_latency, key | bucket, {"requests": 1})
             if record.images:
                 db.execute(
                     insert(tables.request_images),
@@ -185,18 +191,29 @@ class RecordStore:
         )
 
     def _upsert_feedback(self, db, request_pk: int, rank: int, values: dict) -> bool:
-        """Update this grasp's report or insert it; True when one was there."""
+        """Store this grasp's report, replacing an earlier one, and count it in its hour (the
+        earlier one uncounted); True when one was there."""
         table = tables.feedback
         same = (table.c.request_pk == request_pk) & (table.c.rank == rank)
-        if db.execute(update(table).where(same).values(**values)).rowcount:
-            return True
-        try:
-            with db.begin_nested():
-                db.execute(insert(table).values(request_pk=request_pk, rank=rank, **values))
-        except IntegrityError:  # another report of this grasp came in between
+        key = {k: values[k] for k in tables.STATS_KEY}
+        earlier = db.execute(
+            select(table.c.outcome, table.c.created_at).where(same).with_for_update()
+        ).first()
+        if earlier is None:
+            try:
+                with db.begin_nested():
+                    db.execute(insert(table).values(request_pk=request_pk, rank=rank, **values))
+            except IntegrityError:  # another report of this grasp came in between
+                earlier = db.execute(
+                    select(table.c.outcome, table.c.created_at).where(same).with_for_update()
+                ).first()
+        if earlier is not None:
             db.execute(update(table).where(same).values(**values))
-            return True
-        return False
+            before = key | {"hour": _hour(earlier.created_at)}
+            _count(db, tables.hourly_stats, before, {earlier.outcome: -1})
+        now = key | {"hour": _hour(values["created_at"])}
+        _count(db, tables.hourly_stats, now, {values["outcome"]: 1})
+        return earlier is not None
 
     def reports(self, request_id: str) -> dict[int, str]:
         """Rank -> outcome reported, for the latest request of that id."""
@@ -234,34 +251,45 @@ class RecordStore:
             return [CellActivity(*row) for row in db.execute(query)]
 
     def stats(self, since: float, cell: str | None = None) -> Stats:
-        """Pick statistics of the requests and reports since `since` (unix seconds)."""
-        r, f = tables.requests.c, tables.feedback.c
-        requests = select(r.cell, r.latency_ms, r.summary).where(r.created_at >= since)
-        reports = select(
-            f.cell, f.end_effector, f.scorer, f.model, f.version, f.outcome, f.created_at
-        ).where(f.created_at >= since)
+        """Pick statistics of the hours from the one holding `since` (unix seconds) on."""
+        hourly, latency = tables.hourly_stats.c, tables.hourly_latency.c
+        key = [hourly[k] for k in tables.STATS_KEY]
+        latency_key = [latency[k] for k in tables.STATS_KEY]
+        in_stats, in_latency = hourly.hour >= _hour(since), latency.hour >= _hour(since)
         if cell is not None:
-            requests, reports = requests.where(r.cell == cell), reports.where(f.cell == cell)
-        with self.engine.connect() as db:
-            rows = StatsInput(
-                requests=[
-                    (c, ms, RequestSummary.model_validate_json(s).scorers)
-                    for c, ms, s in db.execute(requests)
-                ],
-                reports=[tuple(row) for row in db.execute(reports)],
+            in_stats, in_latency = (
+                in_stats & (hourly.cell == cell),
+                in_latency & (latency.cell == cell),
             )
-        return Stats(since=since, rows=pick_stats(rows))
+        sums = [func.sum(hourly.requests)] + [func.sum(hourly[o]) for o in tables.OUTCOME_COLUMNS]
+        counts = StatsInput()
+        with self.engine.connect() as db:
+            for row in db.execute(select(*key, *sums).where(in_stats).group_by(*key)):
+                k = tuple(row[:5])
+                counts.requests[k] = int(row[5])
+                outcomes = zip(tables.OUTCOME_COLUMNS, row[6:], strict=True)
+                counts.outcomes[k] = {o: int(n) for o, n in outcomes if n}
+            for *k, bucket, n in db.execute(
+                select(*latency_key, latency.bucket, func.sum(latency.requests))
+                .where(in_latency)
+                .group_by(*latency_key, latency.bucket)
+            ):
+                counts.latency.setdefault(tuple(k), {})[int(bucket)] = int(n)
+        return Stats(since=_hour(since) * 3600.0, rows=pick_stats(counts))
 
-    def outcomes_over_time(self, cell: str, since: float) -> list[tuple[float, str]]:
-        """(time, outcome) of every attempt reported for `cell` since `since`, oldest first."""
-        f = tables.feedback.c
+    def attempts_by_hour(self, cell: str, since: float) -> list[tuple[float, int, int]]:
+        """(hour's start in unix seconds, attempts, picked) of `cell`'s hours with reports,
+        from the one holding `since` on, oldest first."""
+        hourly = tables.hourly_stats.c
+        attempts = sum(func.sum(hourly[o]) for o in ATTEMPTED)
         query = (
-            select(f.created_at, f.outcome)
-            .where((f.cell == cell) & (f.created_at >= since) & f.outcome.in_(ATTEMPTED))
-            .order_by(f.created_at)
+            select(hourly.hour, attempts, func.sum(hourly.picked))
+            .where((hourly.cell == cell) & (hourly.hour >= _hour(since)))
+            .group_by(hourly.hour)
+            .order_by(hourly.hour)
         )
         with self.engine.connect() as db:
-            return [tuple(row) for row in db.execute(query)]
+            return [(h * 3600.0, int(n), int(k)) for h, n, k in db.execute(query) if n]
 
     def count(self, table: str) -> int:
         """Rows of one table (for operators and tests)."""
@@ -270,30 +298,49 @@ class RecordStore:
                 select(func.count()).select_from(tables.metadata.tables[table])
             ).scalar()
 
-    def purge(self, now: float, retention_s: float) -> tuple[int, int]:
-        """Delete requests older than `retention_s`, and the clouds and images of those past
-        their scene retention; the (requests, scenes) deleted. Reports stay: the statistics
-        keep them."""
-        r, f = tables.requests.c, tables.feedback.c
+    def purge(self, now: float, retention_s: float, stats_retention_s: float) -> tuple[int, int]:
+        """Delete requests older than `retention_s` (with their reports and images), the
+        clouds and images of those past their scene retention, and the hourly statistics older
+        than `stats_retention_s`; the (requests, scenes) deleted."""
+        r, f, i = tables.requests.c, tables.feedback.c, tables.request_images.c
         with self.engine.begin() as db:
             old = select(r.id).where(r.created_at < now - retention_s)
             expired = select(r.id).where(r.scene_expires_at < now)
-            db.execute(
-                delete(tables.request_images).where(tables.request_images.c.request_pk.in_(expired))
-            )
+            db.execute(delete(tables.request_images).where(i.request_pk.in_(expired)))
             scenes = db.execute(
                 update(tables.requests)
                 .where(r.scene_expires_at < now)
                 .values(cloud=None, scene_expires_at=None)
             ).rowcount
-            db.execute(update(tables.feedback).where(f.request_pk.in_(old)).values(request_pk=None))
-            db.execute(
-                delete(tables.request_images).where(tables.request_images.c.request_pk.in_(old))
-            )
+            db.execute(delete(tables.feedback).where(f.request_pk.in_(old)))
+            db.execute(delete(tables.request_images).where(i.request_pk.in_(old)))
             requests = db.execute(
                 delete(tables.requests).where(r.created_at < now - retention_s)
             ).rowcount
+            first_hour = _hour(now - stats_retention_s)
+            for table in (tables.hourly_stats, tables.hourly_latency):
+                db.execute(delete(table).where(table.c.hour < first_hour))
         return requests, scenes
+
+
+def _hour(t: float) -> int:
+    """The hour holding unix time `t` (unix seconds // 3600)."""
+    return int(t // 3600)
+
+
+def _count(db, table, key: dict, increments: dict[str, int]) -> None:
+    """Add `increments` to the counts of `table`'s row of `key`, made (zeros) if missing;
+    another writer making it at the same moment is waited for, not overwritten."""
+    same = and_(*(table.c[k] == v for k, v in key.items()))
+    add = {c: table.c[c] + n for c, n in increments.items()}
+    if db.execute(update(table).where(same).values(**add)).rowcount:
+        return
+    zeros = {c.name: 0 for c in table.c if c.name not in key and c.name != "id"}
+    try:
+        with db.begin_nested():
+            db.execute(insert(table).values(**key, **(zeros | increments)))
+    except IntegrityError:
+        db.execute(update(table).where(same).values(**add))
 
 
 def _sqlite_pragmas(connection, _record) -> None:

@@ -47,6 +47,52 @@ request_images = Table(
 )
 """Uploaded image files of the requests whose recording policy keeps them."""
 
+STATS_KEY = ("cell", "end_effector", "scorer", "model", "version")
+"""What the statistics are kept apart by (with the hour)."""
+OUTCOME_COLUMNS = ("picked", "dropped", "missed", "collision", "not_attempted")
+"""hourly_stats' count of each pick outcome (service.api.schemas.PICK_OUTCOMES)."""
+
+
+def _scorer_columns() -> list[Column]:
+    """The statistics' key: a cell and the scorer of one end effector."""
+    return [
+        Column("cell", String(64), nullable=False),
+        Column("end_effector", String(16), nullable=False),
+        Column("scorer", String(16), nullable=False),
+        Column("model", String(128), nullable=False),
+        Column("version", String(16), nullable=False),
+    ]
+
+
+def _key_columns() -> list[Column]:
+    return [Column("hour", Integer, nullable=False, doc="unix seconds // 3600"), *_scorer_columns()]
+
+
+hourly_stats = Table(
+    "hourly_stats",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    *_key_columns(),
+    Column("requests", Integer, nullable=False, doc="answered requests this scorer ran in"),
+    *(Column(o, Integer, nullable=False, doc=f"reports: {o}") for o in OUTCOME_COLUMNS),
+    UniqueConstraint("hour", *STATS_KEY, name="uq_hourly_stats_key"),
+    Index("ix_hourly_stats_cell_hour", "cell", "hour"),
+)
+"""The statistics, counted as requests and reports are written (one row per hour and key), so
+that reading them costs the same whatever the number of requests; they outlive the requests."""
+
+hourly_latency = Table(
+    "hourly_latency",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    *_key_columns(),
+    Column("bucket", Integer, nullable=False, doc="records.stats.latency_bucket"),
+    Column("requests", Integer, nullable=False),
+    UniqueConstraint("hour", *STATS_KEY, "bucket", name="uq_hourly_latency_key"),
+    Index("ix_hourly_latency_hour", "hour"),
+)
+"""Requests per latency bucket, per hour and key: the latency percentiles."""
+
 feedback = Table(
     "feedback",
     metadata,
@@ -57,13 +103,9 @@ feedback = Table(
     Column("outcome", String(16), nullable=False),
     Column("note", String(500), nullable=False),
     Column("created_at", Float, nullable=False, doc="unix seconds"),
-    Column("cell", String(64), nullable=False),
-    Column("end_effector", String(16), nullable=False),
-    Column("scorer", String(16), nullable=False),
-    Column("model", String(128), nullable=False),
-    Column("version", String(16), nullable=False),
+    *_scorer_columns(),
     UniqueConstraint("request_pk", "rank", name="uq_feedback_request_rank"),
     Index("ix_feedback_cell_created_at", "cell", "created_at"),
 )
-"""One row per reported grasp; the request's cell and scorer are copied in, so the statistics
-outlive the request's own record."""
+"""One row per reported grasp, with the request's cell and scorer (its hourly_stats key); it
+goes with its request (--retention-days), the statistics stay in hourly_stats."""

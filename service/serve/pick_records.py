@@ -264,7 +264,9 @@ class Recorder:
     def _purge(self) -> None:
         try:
             requests, scenes = self.store().purge(
-                time.time(), self.settings.retention_days * SECONDS_PER_DAY
+                time.time(),
+                self.settings.retention_days * SECONDS_PER_DAY,
+                self.settings.stats_retention_days * SECONDS_PER_DAY,
             )
         except (GraspdError, SQLAlchemyError) as exc:
             log.warning("pick records not purged", extra={"error": str(exc)[:300]})

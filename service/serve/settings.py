@@ -110,7 +110,18 @@ class ServerSettings(BaseSettings):
         "answers 503 and the log says why",
     )
     retention_days: float = Field(
-        30.0, gt=0, le=3650, description="request records older than this are deleted"
+        30.0,
+        gt=0,
+        le=3650,
+        description="request summaries older than this are deleted (feedback for them is then "
+        "refused as unknown)",
+    )
+    stats_retention_days: float = Field(
+        365.0,
+        gt=0,
+        le=36500,
+        description="the statistics' rows (a few hundred bytes a request and a report) older "
+        "than this are deleted",
     )
     record_images: bool = Field(
         False,

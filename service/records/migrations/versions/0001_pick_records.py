@@ -1,4 +1,4 @@
-"""The pick records: requests, their kept images, feedback.
+"""The pick records: requests, their kept images, feedback, and the hourly statistics.
 
 Revision ID: 0001
 Revises:
@@ -11,6 +11,18 @@ revision = "0001"
 down_revision = None
 branch_labels = None
 depends_on = None
+
+
+def _key() -> list[sa.Column]:
+    """The hourly statistics' key columns."""
+    return [
+        sa.Column("hour", sa.Integer, nullable=False),
+        sa.Column("cell", sa.String(64), nullable=False),
+        sa.Column("end_effector", sa.String(16), nullable=False),
+        sa.Column("scorer", sa.String(16), nullable=False),
+        sa.Column("model", sa.String(128), nullable=False),
+        sa.Column("version", sa.String(16), nullable=False),
+    ]
 
 
 def upgrade() -> None:
@@ -41,6 +53,26 @@ def upgrade() -> None:
         sa.Column("data", sa.LargeBinary, nullable=False),
     )
     op.create_index("ix_request_images_request_pk", "request_images", ["request_pk"])
+    names = ["hour", "cell", "end_effector", "scorer", "model", "version"]
+    outcomes = ["picked", "dropped", "missed", "collision", "not_attempted"]
+    op.create_table(
+        "hourly_stats",
+        sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
+        *_key(),
+        sa.Column("requests", sa.Integer, nullable=False),
+        *[sa.Column(o, sa.Integer, nullable=False) for o in outcomes],
+        sa.UniqueConstraint(*names, name="uq_hourly_stats_key"),
+    )
+    op.create_index("ix_hourly_stats_cell_hour", "hourly_stats", ["cell", "hour"])
+    op.create_table(
+        "hourly_latency",
+        sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
+        *_key(),
+        sa.Column("bucket", sa.Integer, nullable=False),
+        sa.Column("requests", sa.Integer, nullable=False),
+        sa.UniqueConstraint(*names, "bucket", name="uq_hourly_latency_key"),
+    )
+    op.create_index("ix_hourly_latency_hour", "hourly_latency", ["hour"])
     op.create_table(
         "feedback",
         sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
@@ -67,5 +99,7 @@ def upgrade() -> None:
 
 def downgrade() -> None:
     op.drop_table("feedback")
+    op.drop_table("hourly_latency")
+    op.drop_table("hourly_stats")
     op.drop_table("request_images")
     op.drop_table("requests")
