@@ -33,7 +33,7 @@ host_pid=
 
 fail() { echo "smoke: FAILED: $*"; exit 1; }
 cleanup() {
-    podman rm -f "$name" >/dev/null 2>&1 || true
+    podman rm -f -v "$name" >/dev/null 2>&1 || true
     [ -n "$host_pid" ] && kill "$host_pid" 2>/dev/null || true
     rm -rf "$work" "${podman_env_conf:-}"
 }
@@ -77,8 +77,9 @@ fi
 
 t0=$(now)
 # As deploy/kubernetes runs it: not root, read-only root file system, no capabilities.
+# Its pick records go to the image's VOLUME /var/lib/graspd (an anonymous volume here).
 podman run -d --name "$name" --read-only --cap-drop ALL --security-opt no-new-privileges \
-    --tmpfs /var/lib/graspd:rw,uid=10001,gid=10001,mode=0700 -p 127.0.0.1::8080 -p 127.0.0.1::50051 "$tag" >/dev/null
+    -p 127.0.0.1::8080 -p 127.0.0.1::50051 "$tag" >/dev/null
 http=http://$(podman port "$name" 8080)
 grpc=grpc://$(podman port "$name" 50051)
 wait_ready "$http" 180 || { podman logs "$name" 2>&1 | tail -20; fail "not ready within 180 s (log above)"; }
@@ -138,10 +139,11 @@ python3 - "$http" "$request_id" <<'EOF' || fail "the container's statistics or c
 import json, sys, urllib.request
 http, request_id = sys.argv[1:]
 rows = json.load(urllib.request.urlopen(f"{http}/v1/stats"))["rows"]
-console = urllib.request.urlopen(f"{http}/console").read().decode()
+page = urllib.request.urlopen(f"{http}/console/requests/{request_id}").read().decode()
 picked = sum(r["picked"] for r in rows)
-print(f"feedback: request {request_id} rank 1 picked, counted in /v1/stats ({picked} picked); /console lists it: {request_id in console}")
-sys.exit(0 if picked == 1 and request_id in console else 1)
+shown = '<td class="reported">picked</td>' in page
+print(f"feedback: request {request_id} rank 1 picked, counted in /v1/stats ({picked} picked); its console page shows it: {shown}")
+sys.exit(0 if picked == 1 and shown else 1)
 EOF
 
 t0=$(now)
