@@ -155,6 +155,7 @@ def test_retention_deletes_requests_and_scenes_and_keeps_the_statistics(store):
     assert store.cloud("week") is None and store.images("week") == {}
     assert store.cloud("new") == b"points" and store.images("new") == {"view.color.png": b"kept"}
     assert store.count("request_images") == 1 and store.count("feedback") == 0
+    assert store.cells() == {"": "new"}  # the latest request of each cell with statistics
     with pytest.raises(UnknownRequestError):
         store.add_feedback(FeedbackRequest(request_id="old", rank=2, outcome="picked"))
     suction = next(r for r in store.stats(0).rows if r.end_effector == "suction")

@@ -126,20 +126,19 @@ def create_console(backend: ConsoleBackend) -> APIRouter:
         profiles = dict(backend.profiles())
         try:
             store = backend.store()
-            activity = {a.cell: a for a in store.cells()}
+            latest = store.cells()
             rows = store.stats(since()).rows
         except (GraspdError, SQLAlchemyError) as exc:
             return page(request, "cells.html", "Cells", 503, cells=[], storage_error=str(exc))
         shown = []
-        for name in sorted(set(profiles) | set(activity), key=lambda n: (n == "", n)):
-            last = activity.get(name)
-            summary = store.summary(last.last_request_id) if last else None
+        for name in sorted(set(profiles) | set(latest), key=lambda n: (n == "", n)):
+            request_id = latest.get(name)
+            summary = store.summary(request_id) if request_id else None
             shown.append(
                 {
                     "key": name or NO_CELL,
                     "label": name or "requests naming no cell",
                     "profile": profiles.get(name, ""),
-                    "requests": last.requests if last else 0,
                     "last": summary,
                     "scene_kept": summary is not None
                     and store.cloud(summary.request_id) is not None,

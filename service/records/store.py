@@ -40,16 +40,6 @@ class PendingRecord:
     """When its cloud and images are deleted (unix seconds)."""
 
 
-@dataclass(frozen=True)
-class CellActivity:
-    """A cell's latest request and how many are recorded."""
-
-    cell: str
-    requests: int
-    last_at: float
-    last_request_id: str
-
-
 class RecordStore:
     """The database behind `url`, migrated to the latest schema on opening."""
 
@@ -234,21 +224,21 @@ class RecordStore:
             rows = db.execute(query.limit(limit)).scalars()
             return [RequestSummary.model_validate_json(s) for s in rows]
 
-    def cells(self) -> list[CellActivity]:
-        """Every cell with a recorded request, most recently active first."""
+    def cells(self) -> dict[str, str | None]:
+        """Every cell with statistics -> the id of its latest recorded request (None when its
+        requests are past their retention): an index look-up each, whatever their number."""
         r = tables.requests.c
-        latest = (
-            select(r.cell, func.count().label("n"), func.max(r.id).label("last_pk"))
-            .group_by(r.cell)
-            .subquery()
-        )
-        query = (
-            select(latest.c.cell, latest.c.n, r.created_at, r.request_id)
-            .join(tables.requests, r.id == latest.c.last_pk)
-            .order_by(r.created_at.desc())
-        )
         with self.engine.connect() as db:
-            return [CellActivity(*row) for row in db.execute(query)]
+            names = db.execute(select(tables.hourly_stats.c.cell).distinct()).scalars().all()
+            return {
+                name: db.execute(
+                    select(r.request_id)
+                    .where(r.cell == name)
+                    .order_by(r.created_at.desc(), r.id.desc())
+                    .limit(1)
+                ).scalar()
+                for name in names
+            }
 
     def stats(self, since: float, cell: str | None = None) -> Stats:
         """Pick statistics of the hours from the one holding `since` (unix seconds) on."""
