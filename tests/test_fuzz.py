@@ -31,6 +31,8 @@ TIME_BOUND_S = 75.0
 """Each interface's fuzzing stops here even if cases are left (they are counted)."""
 FUZZ_DEADLINE_MS = 1500
 """Deadline of each fuzzed request: one that gets through validation need not finish."""
+NO_DEADLINE = {"X-Timeout-Ms": "30000"}
+"""The good request's: as long as the server's own (--request-timeout-s, 10 s) allows."""
 DEEP = "__deep__"
 """A placeholder value that the HTTP body replaces with a deeply nested array."""
 
@@ -192,7 +194,9 @@ def test_fuzzed_http_requests_get_no_server_error(server, good_request):
             assert reply.status_code < 500 or reply.status_code in (503, 504), (i, reply.text)
             if reply.status_code >= 400:
                 assert reply.json()["error"]["message"]
-        good = client.post(url, content=_http_body(good_request), headers=headers)
+        # then a good request is answered, within the server's own deadline (the fuzz's
+        # 1.5 s is for requests that need not finish; a slow machine takes longer than that)
+        good = client.post(url, content=_http_body(good_request), headers=headers | NO_DEADLINE)
     assert sum(statuses.values()) >= 100, statuses
     assert len(statuses) >= 3, f"the fuzzer hardly varies its requests: {statuses}"
     assert good.status_code == 200, good.text
