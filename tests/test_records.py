@@ -153,6 +153,7 @@ def test_retention_deletes_requests_and_scenes_and_keeps_the_statistics(store):
     assert store.purge(now, 9 * 86_400, 365 * 86_400) == (1, 2)  # "old" and two scenes gone
     assert store.summary("old") is None and store.summary("week") is not None
     assert store.cloud("week") is None and store.images("week") == {}
+    assert not store.scene_kept("week") and store.scene_kept("new")
     assert store.cloud("new") == b"points" and store.images("new") == {"view.color.png": b"kept"}
     assert store.count("request_images") == 1 and store.count("feedback") == 0
     assert store.cells() == {"": "new"}  # the latest request of each cell with statistics

@@ -140,8 +140,7 @@ def create_console(backend: ConsoleBackend) -> APIRouter:
                     "label": name or "requests naming no cell",
                     "profile": profiles.get(name, ""),
                     "last": summary,
-                    "scene_kept": summary is not None
-                    and store.cloud(summary.request_id) is not None,
+                    "scene_kept": summary is not None and store.scene_kept(summary.request_id),
                     "rows": [r for r in rows if r.cell == name],
                 }
             )

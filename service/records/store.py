@@ -116,9 +116,19 @@ class RecordStore:
         return None if row is None else RequestSummary.model_validate_json(row.summary)
 
     def cloud(self, request_id: str) -> bytes | None:
+        """The latest such request's scored points (summary.encode_cloud); None past its
+        scene retention."""
+        return self._latest_column(request_id, tables.requests.c.cloud)
+
+    def scene_kept(self, request_id: str) -> bool:
+        """Whether the latest such request's points (and kept images) are still there, without
+        reading them."""
+        return bool(self._latest_column(request_id, tables.requests.c.cloud.is_not(None)))
+
+    def _latest_column(self, request_id: str, column):
         with self.engine.connect() as db:
             return db.execute(
-                select(tables.requests.c.cloud)
+                select(column)
                 .where(tables.requests.c.request_id == request_id)
                 .order_by(tables.requests.c.id.desc())
                 .limit(1)
