@@ -277,3 +277,47 @@ def test_the_gripper_baseline_prefers_the_top_of_the_pile():
     assert low > 0 and high > 0
     floor = PILE_TOP_WEIGHT_ON_FLOOR
     assert low == pytest.approx(high * (floor + (1 - floor) * 0.03 / 0.05))
+
+
+def test_both_end_effectors_scored_side_by_side_give_what_each_gives_alone():
+    """The second end effector is scored on another thread beside the first: the answer for
+    both is each one's grasps, merged by score, exactly as one at a time gives them."""
+    from pathlib import Path
+
+    from service.api.schemas import DetectOptions
+    from service.client import load_request
+    from service.core.scene import sample_scene_dir
+    from service.grasping.detector import Detector
+
+    models = Path(__file__).resolve().parent.parent / "models"
+    detector = Detector(models, {"suction": "auto", "gripper": "baseline"})
+
+    def grasps(*effectors: str) -> list[tuple]:
+        request = load_request(sample_scene_dir(), DetectOptions(end_effectors=list(effectors)))
+        answer = detector.detect(request)
+        return [(g.end_effector, g.score, g.poses.bin, g.width_m) for g in answer.grasps]
+
+    both, suction, gripper = grasps("suction", "gripper"), grasps("suction"), grasps("gripper")
+    assert {e for e, *_ in both} == {"suction", "gripper"}
+    assert both == sorted(suction + gripper, key=lambda g: -g[1])
+    assert grasps("gripper", "suction") == both
+
+
+def test_a_failing_end_effector_beside_the_first_fails_the_request(monkeypatch):
+    """An error in the end effector scored beside the first is the request's error, raised
+    only once both have ended."""
+    from pathlib import Path
+
+    from service.client import load_request
+    from service.core.scene import sample_scene_dir
+    from service.grasping.detector import Detector
+
+    models = Path(__file__).resolve().parent.parent / "models"
+    detector = Detector(models, {"suction": "baseline", "gripper": "baseline"})
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("gripper stage failed")
+
+    monkeypatch.setattr(detector, "_gripper", broken)
+    with pytest.raises(RuntimeError, match="gripper stage failed"):
+        detector.detect(load_request(sample_scene_dir()))

@@ -52,3 +52,19 @@ def test_statistical_outliers_are_removed():
     keep = statistical_outlier_mask(cloud, 20, 2.0)
     assert not keep[-2:].any()
     assert keep[:-2].mean() > 0.95
+
+
+def test_in_box_finds_the_points_inside_a_box_edges_included():
+    """in_box narrows one axis at a time; it must find what comparing all three does, the
+    points on the box's faces included, in ascending order."""
+    from service.core.geometry import in_box
+
+    rng = np.random.default_rng(3)
+    points = np.round(rng.uniform(-1, 1, (20000, 3)), 2)  # many exactly on the faces
+    low, high = np.array([-0.3, -0.2, 0.1]), np.array([0.3, 0.25, 0.5])
+    expected = np.flatnonzero(np.all((points >= low) & (points <= high), axis=1))
+    assert np.array_equal(in_box(points, low, high), expected)
+    assert (
+        len(expected) > 100 and np.any(points[expected] == low) and np.any(points[expected] == high)
+    )
+    assert len(in_box(points, high, low)) == 0

@@ -79,9 +79,9 @@ def gripper_scores_on(
     """gripper_scores of the (M, 3) points `p` on an occupancy heightmap already made
     (service.perception.heightmap.occupancy_heightmap)."""
     resolution_m = grid.resolution_m
-    uv = grid.to_pixel(p[:, :2])
     around = maximum_filter(np.where(np.isinf(height), -np.inf, height), size=5)
-    peak = p[:, 2] >= sample_nearest(around, uv) - 0.003
+    peak = np.flatnonzero(p[:, 2] >= sample_nearest(around, grid.to_pixel(p[:, :2])) - 0.003)
+    top, uv = p[peak, 2], grid.to_pixel(p[peak, :2])  # the rest score zero: measured only here
 
     t, w = gripper.finger_thickness_m, gripper.finger_width_m
     along = np.linspace(-t / 2, t / 2, 3)
@@ -94,17 +94,15 @@ def gripper_scores_on(
         d = np.array([d3[0], -d3[1]]) / resolution_m  # pixel axes: v grows along -y
         q = np.array([d[1], -d[0]])  # across the closing, pixels per metre
         offsets = along[:, None, None] * d + across[None, :, None] * q  # (3, 5, 2)
-        best = np.zeros(len(p))
+        best = np.zeros(len(peak))
         for opening in openings:
-            reach = np.full(len(p), np.inf)
+            reach = np.full(len(peak), np.inf)
             for side in (-1.0, 1.0):
                 centre = uv + side * (opening / 2 + t / 2) * d
                 footprint = centre[:, None, None, :] + offsets[None]
-                reach = np.minimum(
-                    reach, p[:, 2] - sample_nearest(height, footprint).max(axis=(1, 2))
-                )
+                reach = np.minimum(reach, top - sample_nearest(height, footprint).max(axis=(1, 2)))
             depth = np.clip(reach, 0.0, gripper.finger_depth_m) / gripper.finger_depth_m
             best = np.maximum(best, np.where(reach >= gripper.min_depth_m, depth, 0.0))
-        scores[k] = np.where(peak, best, 0.0)
+        scores[k, peak] = best
     scores *= pile_top_weight(p[:, 2], float(np.max(height[np.isfinite(height)], initial=0.0)))
     return np.concatenate([scores, scores]) if half != n else scores

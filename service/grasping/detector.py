@@ -14,6 +14,7 @@ import io
 import logging
 import time
 import uuid
+from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
@@ -181,6 +182,9 @@ class Detector:
                 kind = "random control scorer" if choice == "random" else "baseline scorer"
                 log.info(kind, extra={"effector": effector, "policy": choice})
         self.random = {e for e in END_EFFECTORS if policy.get(e) == "random"}
+        self._beside = ThreadPoolExecutor(thread_name_prefix="effector")
+        """Scores the second end effector beside the first (onnxruntime and most of numpy's
+        work leave the GIL, so the two share the cores)."""
         self.pipeline = pipeline_for(chosen, num_points)
         self.models: dict[str, LoadedModel] = {}
         for effector, card in chosen.items():
@@ -241,19 +245,29 @@ class Detector:
         result = preprocess(scene, self.pipeline, checkpoint)
         timings.update({k: v for k, v in result.timings_ms.items() if k != "total"})
 
-        candidates: list[GraspPose] = []
-        point_scores: dict[str, np.ndarray] = {}
-        dropped: dict[str, dict[str, int]] = {}
-        for effector in dict.fromkeys(wanted):
+        def score(effector: str) -> tuple[Scored, float]:
             checkpoint(f"{effector} scoring")
             t = time.perf_counter()
-            poses, point_scores[effector], dropped[effector] = (
+            scored = (
                 self._suction(result, effectors.suction, workspace, top_k, spacing, checkpoint)
                 if effector == "suction"
                 else self._gripper(result, effectors.gripper, workspace, top_k, spacing, checkpoint)
             )
+            return scored, _ms(t)
+
+        first, *others = dict.fromkeys(wanted)
+        beside = {effector: self._beside.submit(score, effector) for effector in others}
+        try:
+            scored = {first: score(first)}
+        finally:  # the other end effectors' stages end before this call does, even if it fails
+            wait(beside.values())
+        scored |= {effector: future.result() for effector, future in beside.items()}
+        candidates: list[GraspPose] = []
+        point_scores: dict[str, np.ndarray] = {}
+        dropped: dict[str, dict[str, int]] = {}
+        for effector, ((poses, point_scores[effector], dropped[effector]), ms) in scored.items():
             candidates += poses
-            timings[effector] = _ms(t)
+            timings[effector] = ms
         candidates.sort(key=lambda g: -g.score)
 
         view = scene.views[view_index]

@@ -10,7 +10,13 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from service.core.config import LocalizationConfig
-from service.core.geometry import invert, make_transform, rotate_vectors, transform_points
+from service.core.geometry import (
+    in_box,
+    invert,
+    make_transform,
+    rotate_vectors,
+    transform_points,
+)
 from service.perception.localization.bin_model import BinModel, bin_model
 
 Size = tuple[float, float, float]
@@ -30,7 +36,7 @@ def near_model(
     world = transform_points(T_world_bin, corners)
     low, high = world.min(axis=0), world.max(axis=0)
     near = np.zeros(len(points), bool)
-    boxed = np.flatnonzero(np.all((points >= low) & (points <= high), axis=1))
+    boxed = in_box(points, low, high)
     p = transform_points(invert(T_world_bin), points[boxed])
     ax, ay = np.abs(p[:, 0]), np.abs(p[:, 1])
     inside_xy = (ax < L / 2 + margin_m) & (ay < W / 2 + margin_m)
@@ -146,7 +152,7 @@ def _near_floor(
     )
     world = transform_points(T_world_bin, corners)
     low, high = world.min(axis=0), world.max(axis=0)
-    return points[np.all((points >= low) & (points <= high), axis=1)]
+    return points[in_box(points, low, high)]
 
 
 def held_axes(

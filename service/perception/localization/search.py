@@ -352,14 +352,15 @@ def rim_matches(
     lowest = np.percentile(tops, 1) + config.rim_above_floor_m / 2
     levels = np.arange(tops.max(), lowest, -config.rim_match_step_m)
     inner_from, inner_to = config.rim_match_inside_m
+    reach = int(np.ceil((max(size) / 2 + max(inner_to, grid_m)) / grid_m)) + 1
     scored = []
     for rim in levels:
-        at_rim = _integral(np.abs(top - rim) <= tolerance)
-        below_rim = _integral(np.isfinite(top) & (top < rim - config.rim_match_drop_m))
+        at_rim = _integral(np.abs(top - rim) <= tolerance, reach)
+        below_rim = _integral(np.isfinite(top) & (top < rim - config.rim_match_drop_m), reach)
         for swap in (False, True):
             half = np.array(size[::-1] if swap else size) / 2
-            edge = _ring_share(at_rim, half - grid_m, half + grid_m, grid_m)
-            share = edge * _ring_share(below_rim, half + inner_from, half + inner_to, grid_m)
+            edge = _ring_share(at_rim, reach, half - grid_m, half + grid_m, grid_m)
+            share = edge * _ring_share(below_rim, reach, half + inner_from, half + inner_to, grid_m)
             i, j = np.unravel_index(np.argmax(share), share.shape)
             centre = lo + (np.array([i, j]) + 0.5) * grid_m
             scored.append((share[i, j], rim, centre, 2 * half))
@@ -379,27 +380,26 @@ def rim_matches(
     return kept
 
 
-def _integral(mask: np.ndarray) -> np.ndarray:
-    """(n + 1, m + 1) integral image of a boolean grid: box sums in four look-ups."""
-    return np.pad(mask.astype(np.int32).cumsum(0).cumsum(1), ((1, 0), (1, 0)))
+def _integral(mask: np.ndarray, reach: int) -> np.ndarray:
+    """(n + 1 + 2 reach, m + 1 + 2 reach) integral image of a boolean grid, its edges repeated
+    `reach` cells out: box sums of up to that half-size in four look-ups, with no clipping."""
+    table = np.pad(mask.astype(np.int32).cumsum(0).cumsum(1), ((1, 0), (1, 0)))
+    return np.pad(table, reach, mode="edge")
 
 
 def _ring_share(
-    table: np.ndarray, inner: np.ndarray, outer: np.ndarray, grid_m: float
+    table: np.ndarray, reach: int, inner: np.ndarray, outer: np.ndarray, grid_m: float
 ) -> np.ndarray:
     """For every cell as a centre, the share of the rectangular ring between half-sizes
-    `inner` and `outer` (metres, per axis) whose cells are set, from the grid's integral
-    image `table`."""
-    n, m = table.shape[0] - 1, table.shape[1] - 1
+    `inner` and `outer` (metres, per axis, at most `reach` cells) whose cells are set, from the
+    grid's integral image `table` (`_integral` with that reach)."""
+    n, m = table.shape[0] - 1 - 2 * reach, table.shape[1] - 1 - 2 * reach
 
     def box(half_m: np.ndarray) -> tuple[np.ndarray, int]:
         r = np.maximum(np.round(half_m / grid_m).astype(int), 0)
-        i0 = np.clip(np.arange(n) - r[0], 0, n)
-        i1 = np.clip(np.arange(n) + r[0] + 1, 0, n)
-        j0 = np.clip(np.arange(m) - r[1], 0, m)
-        j1 = np.clip(np.arange(m) + r[1] + 1, 0, m)
-        rows = table.take(i1, axis=0) - table.take(i0, axis=0)  # row bands first: half the look-ups
-        total = rows.take(j1, axis=1) - rows.take(j0, axis=1)
+        high, low = reach + r + 1, reach - r
+        rows = table[high[0] : high[0] + n] - table[low[0] : low[0] + n]
+        total = rows[:, high[1] : high[1] + m] - rows[:, low[1] : low[1] + m]
         return total, (2 * r[0] + 1) * (2 * r[1] + 1)
 
     outer_sum, outer_n = box(outer)
