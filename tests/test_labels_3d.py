@@ -61,6 +61,43 @@ def test_fill_holes_closes_pinholes_only():
     assert np.isnan(out[13:15, 13:15]).all()  # a real gap stays a gap
 
 
+def _fill_holes_pixel_by_pixel(height, color, passes):
+    """The rule, one pixel at a time: an empty pixel takes the height and colour of its
+    highest filled 8-neighbour, the first in row-major order where two are as high."""
+    height, color = height.copy(), color.copy()
+    rows, cols = height.shape
+    for _ in range(passes):
+        before = height.copy()
+        for v, u in zip(*np.nonzero(np.isnan(before)), strict=True):
+            best = None
+            for dv in (-1, 0, 1):
+                for du in (-1, 0, 1):
+                    y, x = v + dv, u + du
+                    if (dv, du) == (0, 0) or not (0 <= y < rows and 0 <= x < cols):
+                        continue
+                    if not np.isnan(before[y, x]) and (best is None or before[y, x] > before[best]):
+                        best = (y, x)
+            if best is not None:
+                height[v, u], color[v, u] = before[best], color[best]
+    return height, color
+
+
+def test_fill_holes_takes_the_first_of_equally_high_neighbours():
+    """Heights on a coarse ladder, so that many empty pixels have two or more equally high
+    neighbours, and holes of every size: the filter gives what the pixel-by-pixel rule does,
+    heights and colours to the bit."""
+    rng = np.random.default_rng(7)
+    height = (np.round(rng.random((40, 50)) * 3) / 100).astype(np.float32)
+    height[rng.random(height.shape) < 0.55] = np.nan
+    height[20:32, 20:32] = np.nan  # too large for two passes
+    color = rng.random((40, 50, 3)).astype(np.float32)
+    out, out_color = fill_holes(height, color, passes=2)
+    expected, expected_color = _fill_holes_pixel_by_pixel(height, color, passes=2)
+    assert np.array_equal(out, expected, equal_nan=True)
+    assert np.array_equal(out_color, expected_color)
+    assert np.isnan(height).sum() > np.isnan(out).sum() > 0
+
+
 def test_angle_convention():
     for k in range(GRIPPER_ANGLES):
         theta = 2 * np.pi * k / GRIPPER_ANGLES

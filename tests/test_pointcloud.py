@@ -68,3 +68,16 @@ def test_in_box_finds_the_points_inside_a_box_edges_included():
         len(expected) > 100 and np.any(points[expected] == low) and np.any(points[expected] == high)
     )
     assert len(in_box(points, high, low)) == 0
+
+
+def test_one_transformed_axis_is_that_column_of_the_transform_to_the_bit():
+    from scipy.spatial.transform import Rotation
+
+    from service.core.geometry import make_transform, transform_points, transformed_axis
+
+    rng = np.random.default_rng(5)
+    T = make_transform(Rotation.from_rotvec([0.3, -1.2, 0.7]).as_matrix(), [0.4, -0.2, 1.1])
+    points = rng.normal(size=(5000, 3))
+    full = transform_points(T, points)
+    for axis in range(3):
+        assert np.array_equal(transformed_axis(T, points, axis), full[:, axis])

@@ -24,6 +24,16 @@ def rotate_vectors(T_a_b: np.ndarray, vectors_b: np.ndarray) -> np.ndarray:
     return out
 
 
+def transformed_axis(T_a_b: np.ndarray, points_b: np.ndarray, axis: int) -> np.ndarray:
+    """(N,) coordinate `axis` of the points in frame a: transform_points' column to the bit
+    (the same products and sums in the same order), at a third of its cost."""
+    R = T_a_b[:3, :3]
+    out = points_b[:, 0] * R[axis, 0]
+    out += points_b[:, 1] * R[axis, 1]
+    out += points_b[:, 2] * R[axis, 2]
+    return out + T_a_b[axis, 3]
+
+
 def along(vectors: np.ndarray, axis: np.ndarray) -> np.ndarray:
     """(N,) components of (N, 3) vectors along a (3,) direction (no BLAS, see rotate_vectors)."""
     return np.einsum("ij,j->i", vectors, axis)

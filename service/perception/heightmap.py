@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import maximum_filter
 
 
 @dataclass(frozen=True)
@@ -98,29 +99,33 @@ def sample_bilinear(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
 def fill_holes(
     height: np.ndarray, color: np.ndarray, passes: int = 2
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Fill empty (NaN) pixels from their highest filled 8-neighbour, `passes` times: closes
-    the pinholes a camera's sampling leaves at 2 mm without inventing larger surfaces."""
+    """Fill empty (NaN) pixels from their highest filled 8-neighbour (the first of them, in
+    row-major order, where two are as high), `passes` times: closes the pinholes a camera's
+    sampling leaves at 2 mm without inventing larger surfaces. The heights are one 3 x 3
+    maximum filter (an empty pixel's own -inf never wins); colours are looked up only for the
+    pixels filled."""
     height, color = height.copy(), color.copy()
-    rows, cols = height.shape
     for _ in range(passes):
         empty = np.isnan(height)
         if not empty.any():
             break
-        padded_h = np.pad(height, 1, constant_values=np.nan)
+        known = np.where(empty, -np.inf, height)
+        best = maximum_filter(known, size=3, mode="constant", cval=-np.inf)
+        v, u = np.nonzero(empty & np.isfinite(best))
+        highest = best[v, u]
+        padded_h = np.pad(known, 1, constant_values=-np.inf)
         padded_c = np.pad(color, ((1, 1), (1, 1), (0, 0)))
-        best_h = np.full(height.shape, -np.inf)
-        best_c = np.zeros_like(color)
+        found = np.zeros(len(v), dtype=bool)
+        filled = np.zeros((len(v), color.shape[2]), dtype=color.dtype)
         for dv in (-1, 0, 1):
             for du in (-1, 0, 1):
                 if du == dv == 0:
                     continue
-                h = padded_h[1 + dv : 1 + dv + rows, 1 + du : 1 + du + cols]
-                better = np.nan_to_num(h, nan=-np.inf) > best_h
-                best_h = np.where(better, h, best_h)
-                best_c[better] = padded_c[1 + dv : 1 + dv + rows, 1 + du : 1 + du + cols][better]
-        take = empty & np.isfinite(best_h)
-        height[take] = best_h[take]
-        color[take] = best_c[take]
+                hit = ~found & (padded_h[1 + v + dv, 1 + u + du] == highest)
+                filled[hit] = padded_c[1 + v + dv, 1 + u + du][hit]
+                found |= hit
+        height[v, u] = highest
+        color[v, u] = filled
     return height, color
 
 

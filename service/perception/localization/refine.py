@@ -16,6 +16,7 @@ from service.core.geometry import (
     make_transform,
     rotate_vectors,
     transform_points,
+    transformed_axis,
 )
 from service.perception.localization.bin_model import BinModel, bin_model
 
@@ -27,7 +28,7 @@ def near_model(
 ) -> np.ndarray:
     """(N,) bool: points within `margin_m` of the rim or of the top `wall_band_m` of the inner
     walls of a bin at a pose. Only the points inside the world-axis box around that region are
-    transformed to the bin frame (most of a scene's cloud lies elsewhere)."""
+    taken to the bin frame (most of a scene's cloud lies elsewhere), their height first."""
     L, W, H = size
     corners = np.array(
         [[sx * (L / 2 + margin_m), sy * (W / 2 + margin_m), z] for sx in (-1, 1) for sy in (-1, 1)
@@ -37,13 +38,16 @@ def near_model(
     low, high = world.min(axis=0), world.max(axis=0)
     near = np.zeros(len(points), bool)
     boxed = in_box(points, low, high)
-    p = transform_points(invert(T_world_bin), points[boxed])
-    ax, ay = np.abs(p[:, 0]), np.abs(p[:, 1])
+    T_bin_world = invert(T_world_bin)
+    z = transformed_axis(T_bin_world, points[boxed], 2)  # the height first: it cuts the most
+    height_ok = (z > H - wall_band_m - margin_m) & (z < H + margin_m)
+    boxed, z = boxed[height_ok], z[height_ok]
+    ax = np.abs(transformed_axis(T_bin_world, points[boxed], 0))
+    ay = np.abs(transformed_axis(T_bin_world, points[boxed], 1))
     inside_xy = (ax < L / 2 + margin_m) & (ay < W / 2 + margin_m)
     near_wall = (np.abs(ax - L / 2) < margin_m) | (np.abs(ay - W / 2) < margin_m)
-    height_ok = (p[:, 2] > H - wall_band_m - margin_m) & (p[:, 2] < H + margin_m)
-    near_rim = np.abs(p[:, 2] - H) < margin_m
-    near[boxed] = inside_xy & height_ok & (near_wall | near_rim)
+    near_rim = np.abs(z - H) < margin_m
+    near[boxed] = inside_xy & (near_wall | near_rim)
     return near
 
 
