@@ -17,6 +17,7 @@ against it, which fixes the bin's 180-degree symmetry.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -51,6 +52,10 @@ from service.perception.localization.search import (
 from service.perception.pointcloud import nearby_normals, voxel_downsample
 
 Size = tuple[float, float, float]
+
+_HYPOTHESIS_THREADS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="localize")
+"""Hypotheses are refined two at a time: open3d's ICP and normals and most of numpy's work
+leave the GIL, so one request's localization uses both cores."""
 
 
 @dataclass(frozen=True)
@@ -150,23 +155,16 @@ def localize_bin(
         for swap in _orientations(opening, size_hint, search)
         for shift in _shifts(opening, up, size_hint, swap, search)
     ]
-    fits = []
-    for opening, swap, shift in hypotheses:
+
+    def fit(hypothesis: tuple[Opening, bool, np.ndarray]) -> Hypothesis:
         checkpoint("localize")
-        fits.append(
-            _fit_hypothesis(
-                points_world,
-                view_ids,
-                views,
-                opening,
-                up,
-                size_hint,
-                coarse.points,
-                swap,
-                shift,
-                config,
-            )
-        )
+        opening, swap, shift = hypothesis
+        return _fit_hypothesis(
+            points_world, view_ids, views, opening, up, size_hint, coarse.points, swap, shift,
+            config,
+        )  # fmt: skip
+
+    fits = list(_HYPOTHESIS_THREADS.map(fit, hypotheses))
     if prior is not None:
         fits = [f for f in fits if within_window(f.T_world_bin, prior, f.size)]
         if not fits:
