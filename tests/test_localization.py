@@ -115,3 +115,25 @@ def test_a_miscalibrated_view_is_reported(rendered):
     cloud = fuse_views(views, 4.0)
     fit = localize_bin(cloud.points, cloud.view_ids, views, r.scene.bin_size_m)
     assert any(w.startswith("the views disagree") and "camera_to_world" in w for w in fit.warnings)
+
+
+def test_the_rim_search_ring_share_counts_what_a_cell_by_cell_count_does():
+    """_ring_share reads box sums as slices of an edge-padded integral image; near the grid's
+    edges the boxes are cut off, and the share is still over the whole ring's cell count."""
+    from service.perception.localization.search import _integral, _ring_share
+
+    rng = np.random.default_rng(11)
+    mask = rng.random((23, 31)) < 0.4
+    grid_m, reach = 0.01, 9
+    inner, outer = np.array([0.03, 0.05]), np.array([0.06, 0.085])
+    share = _ring_share(_integral(mask, reach), reach, inner, outer, grid_m)
+    ri, ro = np.round(inner / grid_m).astype(int), np.round(outer / grid_m).astype(int)
+    ring_cells = (2 * ro[0] + 1) * (2 * ro[1] + 1) - (2 * ri[0] + 1) * (2 * ri[1] + 1)
+    expected = np.zeros(mask.shape)
+    for i in range(mask.shape[0]):
+        for j in range(mask.shape[1]):
+            di, dj = np.abs(np.arange(mask.shape[0]) - i), np.abs(np.arange(mask.shape[1]) - j)
+            in_outer = (di[:, None] <= ro[0]) & (dj[None, :] <= ro[1])
+            in_inner = (di[:, None] <= ri[0]) & (dj[None, :] <= ri[1])
+            expected[i, j] = (mask & in_outer & ~in_inner).sum() / ring_cells
+    assert np.array_equal(share, expected)
