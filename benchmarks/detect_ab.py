@@ -20,6 +20,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 REALDATA = ROOT.parent / "shared" / "realdata"
+SCENES = ["sample", "arc-twocam", "arc-suction"]
 
 CHILD = """
 import hashlib, json, sys, time
@@ -52,8 +53,8 @@ print(json.dumps(out))
 
 
 def run_tree(tree: Path, folders: list[str], calls: int) -> dict:
-    """One child process of `tree`'s code (its own models and sample): each scene `calls`
-    times after one warm-up call."""
+    """One child process of `tree`'s code and models: each scene folder `calls` times after one
+    warm-up call."""
     env = dict(os.environ, PYTHONPATH=str(tree))
     done = subprocess.run(
         [sys.executable, "-c", CHILD, json.dumps(folders), str(calls)],
@@ -72,13 +73,23 @@ def main() -> None:
     parser.add_argument("--after", type=Path, default=ROOT, help="default: this repository")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--calls", type=int, default=6, help="timed calls per scene per round")
+    parser.add_argument(
+        "--scenes",
+        nargs="+",
+        choices=SCENES,
+        default=SCENES,
+        help="the bundled sample and the real scenes in ../shared/realdata where they are there",
+    )
     args = parser.parse_args()
     sys.path.insert(0, str(ROOT))
     from service.core.scene import sample_scene_dir
     from service.core.version import cpu_model
 
-    folders = [str(sample_scene_dir())] + [
-        str(REALDATA / name) for name in ("arc-twocam", "arc-suction") if (REALDATA / name).is_dir()
+    folders = [str(sample_scene_dir())] if "sample" in args.scenes else []
+    folders += [
+        str(REALDATA / name)
+        for name in SCENES[1:]
+        if name in args.scenes and (REALDATA / name).is_dir()
     ]
     trees = {"before": args.before.resolve(), "after": args.after.resolve()}
     runs: dict[str, list[dict]] = {name: [] for name in trees}
