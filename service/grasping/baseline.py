@@ -80,8 +80,9 @@ def gripper_scores_on(
     (service.perception.heightmap.occupancy_heightmap)."""
     resolution_m = grid.resolution_m
     around = maximum_filter(np.where(np.isinf(height), -np.inf, height), size=5)
-    peak = np.flatnonzero(p[:, 2] >= sample_nearest(around, grid.to_pixel(p[:, :2])) - 0.003)
-    top, uv = p[peak, 2], grid.to_pixel(p[peak, :2])  # the rest score zero: measured only here
+    uv = grid.to_pixel(p[:, :2])
+    peak = np.flatnonzero(p[:, 2] >= sample_nearest(around, uv) - 0.003)
+    top, uv = p[peak, 2], uv[peak]  # the rest score zero: measured only here
 
     t, w = gripper.finger_thickness_m, gripper.finger_width_m
     along = np.linspace(-t / 2, t / 2, 3)

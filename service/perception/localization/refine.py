@@ -42,8 +42,9 @@ def near_model(
     z = transformed_axis(T_bin_world, points[boxed], 2)  # the height first: it cuts the most
     height_ok = (z > H - wall_band_m - margin_m) & (z < H + margin_m)
     boxed, z = boxed[height_ok], z[height_ok]
-    ax = np.abs(transformed_axis(T_bin_world, points[boxed], 0))
-    ay = np.abs(transformed_axis(T_bin_world, points[boxed], 1))
+    banded = points[boxed]
+    ax = np.abs(transformed_axis(T_bin_world, banded, 0))
+    ay = np.abs(transformed_axis(T_bin_world, banded, 1))
     inside_xy = (ax < L / 2 + margin_m) & (ay < W / 2 + margin_m)
     near_wall = (np.abs(ax - L / 2) < margin_m) | (np.abs(ay - W / 2) < margin_m)
     near_rim = np.abs(z - H) < margin_m

@@ -13,16 +13,20 @@ branch_labels = None
 depends_on = None
 
 
-def _key() -> list[sa.Column]:
-    """The hourly statistics' key columns."""
+def _scorer() -> list[sa.Column]:
+    """The cell and the scorer of one end effector, as statistics and reports are counted by."""
     return [
-        sa.Column("hour", sa.Integer, nullable=False),
         sa.Column("cell", sa.String(64), nullable=False),
         sa.Column("end_effector", sa.String(16), nullable=False),
         sa.Column("scorer", sa.String(16), nullable=False),
         sa.Column("model", sa.String(128), nullable=False),
         sa.Column("version", sa.String(16), nullable=False),
     ]
+
+
+def _key() -> list[sa.Column]:
+    """The hourly statistics' key columns."""
+    return [sa.Column("hour", sa.Integer, nullable=False), *_scorer()]
 
 
 def upgrade() -> None:
@@ -87,11 +91,7 @@ def upgrade() -> None:
         sa.Column("outcome", sa.String(16), nullable=False),
         sa.Column("note", sa.String(500), nullable=False),
         sa.Column("created_at", sa.Float, nullable=False),
-        sa.Column("cell", sa.String(64), nullable=False),
-        sa.Column("end_effector", sa.String(16), nullable=False),
-        sa.Column("scorer", sa.String(16), nullable=False),
-        sa.Column("model", sa.String(128), nullable=False),
-        sa.Column("version", sa.String(16), nullable=False),
+        *_scorer(),
         sa.UniqueConstraint("request_pk", "rank", name="uq_feedback_request_rank"),
     )
     op.create_index("ix_feedback_cell_created_at", "feedback", ["cell", "created_at"])
