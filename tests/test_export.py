@@ -9,12 +9,13 @@ import onnx
 import onnxruntime as ort
 import pytest
 import torch
+from onnx import numpy_helper
 
 import training.gcn.regraph as regraph_module
 from service.core.errors import GraspdError
 from service.grasping.model_card import load_card
 from training.gcn.deepgcn import DeepGCN
-from training.gcn.onnx_export import Affordance, export
+from training.gcn.onnx_export import Affordance, export, graph_request
 from training.gcn.regraph import REGRAPH_TOLERANCE, network_of, regraph, weights_from_onnx
 
 
@@ -58,6 +59,51 @@ def test_fast_variant_runs_the_same_in_onnxruntime(tmp_path, effector, channels,
             best_torch = set(np.argsort(-expected[row])[:top])
             best_onnx = set(np.argsort(-got[row])[:top])
             assert len(best_torch & best_onnx) >= 0.8 * top
+
+
+def test_the_graph_asks_topk_for_a_selection_count_only_where_the_heap_is_slower():
+    assert graph_request(208, 2048) == 252  # suction at 2048 points: onnxruntime selects
+    assert graph_request(96, 2048) == 96  # gripper: the heap of 96 is cheaper
+    assert graph_request(300, 2048) == 300  # already past the heap
+    assert graph_request(208, 8192) == 208  # selection would be 688
+    assert graph_request(16, 20) == 16  # fewer points than the selection count
+
+
+@pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
+def test_a_graph_asking_for_more_neighbours_keeps_the_network_s_own_list(tmp_path, monkeypatch):
+    """40 neighbours of 400 points ask TopK for 78 and keep the first 40: onnxruntime gives the
+    probabilities, to the bit, of the graph that asks for exactly 40, on clouds with many equal
+    distances (both break ties towards the lower index), and torch's where there are none."""
+    import training.gcn.onnx_export as onnx_export
+
+    torch.manual_seed(3)
+    model = DeepGCN(9, 6, "fast", k=8, channels=16).eval()
+    assert model.graph_size == 40
+    path = export(model, "suction", tmp_path / "suction.onnx", points=400)
+    with monkeypatch.context() as patch:
+        patch.setattr(onnx_export, "graph_request", lambda size, points: size)
+        exact = export(model, "suction", tmp_path / "exact.onnx", points=400)
+    assert _topk_counts(path) == [78] and _topk_counts(exact) == [40]
+    rng = np.random.default_rng(4)
+    for n in (300, 700):
+        x = rng.random((1, n, 9), dtype=np.float32)
+        with torch.no_grad():
+            expected = torch.softmax(model(torch.from_numpy(x)), dim=-1)[..., 0].numpy()
+        np.testing.assert_allclose(session(path).run(None, {"features": x})[0], expected, atol=1e-4)
+        x[0, :, :3] = np.round(x[0, :, :3] * 8) / 8  # a coarse grid: many equal distances
+        got, want = (session(f).run(None, {"features": x})[0] for f in (path, exact))
+        assert np.array_equal(got, want)
+
+
+def _topk_counts(path: Path) -> list[int]:
+    """The k each TopK node of an ONNX file asks for (a Constant node's value)."""
+    nodes = onnx.load(str(path)).graph.node
+    constants = {n.output[0]: n for n in nodes if n.op_type == "Constant"}
+    return [
+        int(numpy_helper.to_array(constants[n.input[1]].attribute[0].t)[0])
+        for n in nodes
+        if n.op_type == "TopK"
+    ]
 
 
 @pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")

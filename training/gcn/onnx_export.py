@@ -10,11 +10,13 @@ Inputs and outputs, float32:
   leaves it unchanged);
 - gripper, multi-angle head: `features` (1, N, 6), the unrotated cloud -> `affordance` (16, N),
   row k the probability of "good" for gripper angle k.
-N is dynamic (at least k times the largest dilation: 208 points for suction, 96 for gripper).
+N is dynamic: at least the neighbours the graph's TopK asks for (`graph_request`: 252 for a
+suction network exported at 2048 points, 96 for a gripper network).
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -25,15 +27,30 @@ from torch import nn
 
 from service.core.config import DEFAULT_NUM_POINTS
 from service.grasping.inference import default_features
-from training.gcn.deepgcn import DeepGCN
+from training.gcn.deepgcn import DeepGCN, sorted_neighbours
 from training.gcn.train_gcn import MODEL_GOOD
 
 OPSET = 18
+TOPK_SELECTION_EXPONENT = 0.725
+"""onnxruntime's CPU TopK keeps a heap of the k best while log2(k) < 0.725 log2(n) and selects
+then sorts above that (measured on 2048 values: k = 251 takes 1.6x as long as k = 252); its
+answers are the same either way, ties to the lower index."""
+
+
+def graph_request(graph_size: int, points: int) -> int:
+    """How many sorted neighbours the exported graph asks TopK for, to keep the first
+    `graph_size` of: where the heap is slower than selecting onnxruntime's smallest selection
+    count (from about half that count: on one thread, 2048 points, the heap took 93 ms for 208
+    and 65 for 128, selection 67 for 252, the heap 47 for 96), that count; else `graph_size`."""
+    selection = math.floor(points**TOPK_SELECTION_EXPONENT) + 1
+    return selection if graph_size < selection <= min(points, 2 * graph_size) else graph_size
 
 
 class Affordance(nn.Module):
-    """A network with its output reduced to the probability of "good"; the fast variant
-    shares one graph over the batch (the rotated copies of one cloud)."""
+    """A network with its output reduced to the probability of "good"; the fast variant's
+    graph is the first `graph_size` of `graph_request` sorted neighbours (the same list, at
+    onnxruntime's cheaper cost), shared over the batch for the gripper (the rotated copies of
+    one cloud)."""
 
     def __init__(self, model: DeepGCN, share_graph: bool) -> None:
         super().__init__()
@@ -42,8 +59,11 @@ class Affordance(nn.Module):
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         graph = None
-        if self.share_graph:
-            graph = self.model.graph(features[:1, :, :3]).expand(features.shape[0], -1, -1)
+        if self.model.variant == "fast":
+            xyz = features[:1, :, :3] if self.share_graph else features[..., :3]
+            size = self.model.graph_size
+            graph = sorted_neighbours(xyz, graph_request(size, features.shape[1]))[..., :size]
+            graph = graph.expand(features.shape[0], -1, -1)
         good = torch.softmax(self.model(features, graph), dim=-1)[..., MODEL_GOOD]
         return good[0].T if self.model.angles > 1 else good
 
