@@ -81,3 +81,24 @@ def test_one_transformed_axis_is_that_column_of_the_transform_to_the_bit():
     full = transform_points(T, points)
     for axis in range(3):
         assert np.array_equal(transformed_axis(T, points, axis), full[:, axis])
+
+
+def test_transforms_sum_each_coordinate_in_one_order_and_keep_the_dtype():
+    """((v0 R_j0 + v1 R_j1) + v2 R_j2) + t_j per element, to the bit (what every cached scene
+    and shipped figure was computed with), and close to the matrix product."""
+    from scipy.spatial.transform import Rotation
+
+    from service.core.geometry import make_transform, rotate_vectors, transform_points
+
+    rng = np.random.default_rng(6)
+    T = make_transform(Rotation.from_rotvec([-0.8, 0.4, 2.1]).as_matrix(), [0.3, 0.5, -0.9])
+    R, t = T[:3, :3], T[:3, 3]
+    for points in (rng.normal(size=(4000, 3)), rng.normal(size=(4000, 3)).astype(np.float32)):
+        rotated = points[:, :1] * R[:, 0]
+        rotated += points[:, 1:2] * R[:, 1]
+        rotated += points[:, 2:3] * R[:, 2]
+        assert np.array_equal(rotate_vectors(T, points), rotated)
+        assert np.array_equal(transform_points(T, points), rotated + t)
+        assert transform_points(T, points).dtype == np.float64
+        np.testing.assert_allclose(transform_points(T, points), points @ R.T + t, atol=1e-12)
+    assert transform_points(T, np.zeros((0, 3))).shape == (0, 3)
