@@ -18,7 +18,6 @@ import statistics
 import time
 
 import numpy as np
-import onnx
 import onnxruntime as ort
 from onnx import TensorProto, helper, numpy_helper
 
@@ -87,9 +86,8 @@ def main() -> None:
             times.append(1000 * (time.perf_counter() - start))
         same = np.array_equal(session.run(None, {"d": tied})[0], want[:, :keep])
         path = "selection" if ask >= selection else "heap"
-        print(
-            f"| {ask} ({path}) | {keep} | {statistics.median(times):.1f} | {'yes' if same else 'NO'} |"
-        )
+        median = statistics.median(times)
+        print(f"| {ask} ({path}) | {keep} | {median:.1f} | {'yes' if same else 'NO'} |")
 
 
 if __name__ == "__main__":
