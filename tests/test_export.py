@@ -66,7 +66,8 @@ def test_the_graph_asks_topk_for_a_selection_count_only_where_the_heap_is_slower
     assert graph_request(96, 2048) == 96  # gripper: the heap of 96 is cheaper
     assert graph_request(300, 2048) == 300  # already past the heap
     assert graph_request(208, 8192) == 208  # selection would be 688
-    assert graph_request(16, 20) == 16  # fewer points than the selection count
+    assert graph_request(40, 400) == graph_request(64, 400) == 78  # from half the count up
+    assert graph_request(38, 400) == 38
 
 
 @pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")

@@ -33,17 +33,17 @@ from training.gcn.train_gcn import MODEL_GOOD
 OPSET = 18
 TOPK_SELECTION_EXPONENT = 0.725
 """onnxruntime's CPU TopK keeps a heap of the k best while log2(k) < 0.725 log2(n) and selects
-then sorts above that (measured on 2048 values: k = 251 takes 1.6x as long as k = 252); its
-answers are the same either way, ties to the lower index."""
+then sorts above that (on 2048 points, one thread: k = 251 took 1.7x as long as k = 252,
+`benchmarks/topk_cost.py`); its answers are the same either way, ties to the lower index."""
 
 
 def graph_request(graph_size: int, points: int) -> int:
     """How many sorted neighbours the exported graph asks TopK for, to keep the first
     `graph_size` of: where the heap is slower than selecting onnxruntime's smallest selection
-    count (from about half that count: on one thread, 2048 points, the heap took 93 ms for 208
-    and 65 for 128, selection 67 for 252, the heap 47 for 96), that count; else `graph_size`."""
+    count (from about half that count: on one thread, 2048 points, the heap took 109 ms for 208
+    and 61 for 128, selection 62 for 252, the heap 46 for 96), that count; else `graph_size`."""
     selection = math.floor(points**TOPK_SELECTION_EXPONENT) + 1
-    return selection if graph_size < selection <= min(points, 2 * graph_size) else graph_size
+    return selection if graph_size < selection <= 2 * graph_size else graph_size
 
 
 class Affordance(nn.Module):
