@@ -5,7 +5,9 @@ more and keeping the first k gives the same list (ties broken towards the lower 
 way, checked on a cloud with many equal distances).
 
 One TopK node (sorted, smallest) and a Slice to `--keep` on the N x N distances of a seeded
-cloud in a 0.5 x 0.4 x 0.05 m box, one onnxruntime thread, median of --runs. Run:
+cloud in a 0.5 x 0.4 x 0.05 m box, one onnxruntime thread, median of --runs; each row names
+the path onnxruntime's rule (`TOPK_SELECTION_EXPONENT`) gives that k, and the timings show
+whether it holds; a float32 matmul peak before and after. Run:
 
     python benchmarks/topk_cost.py [--points 2048] [--keep 208] [--ks 96 128 208 251 252 300]
 """
@@ -19,6 +21,7 @@ import time
 
 import numpy as np
 import onnxruntime as ort
+from model_speed import matmul_peak  # the calibration every benchmark prints
 from onnx import TensorProto, helper, numpy_helper
 
 from service.core.version import cpu_model
@@ -68,9 +71,10 @@ def main() -> None:
     smooth, tied = distances(args.points, None), distances(args.points, 0.01)
     selection = math.floor(args.points**TOPK_SELECTION_EXPONENT) + 1
     print(
-        f"# {cpu_model()}; onnxruntime {ort.__version__}, 1 thread; {args.points} points; "
-        f"selection from k = {selection}; the exporter asks for "
-        f"{graph_request(args.keep, args.points)} to keep {args.keep}"
+        f"# {cpu_model()}; onnxruntime {ort.__version__}, 1 thread; float32 matmul peak "
+        f"{matmul_peak():.0f} GFLOP/s (measured now); {args.points} points; selection from k = "
+        f"{selection}; the exporter asks for {graph_request(args.keep, args.points)} to keep "
+        f"{args.keep}"
     )
     print("| k asked | keeps | ms, median | same first kept as asking for them alone (ties) |")
     print("|---|---|---|---|")
@@ -88,6 +92,7 @@ def main() -> None:
         path = "selection" if ask >= selection else "heap"
         median = statistics.median(times)
         print(f"| {ask} ({path}) | {keep} | {median:.1f} | {'yes' if same else 'NO'} |")
+    print(f"float32 matmul peak at the end: {matmul_peak():.0f} GFLOP/s")
 
 
 if __name__ == "__main__":

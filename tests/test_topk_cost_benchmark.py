@@ -18,6 +18,7 @@ def test_the_topk_benchmark_finds_the_same_neighbours_on_both_paths():
     )  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
     assert "selection from k = 78; the exporter asks for 78 to keep 40" in out.stdout
+    assert "float32 matmul peak at the end" in out.stdout
     rows = [
         line.split(" | ") for line in out.stdout.splitlines() if line[:3] in ("| 4", "| 7", "| 9")
     ]

@@ -40,8 +40,9 @@ then sorts above that (on 2048 points, one thread: k = 251 took 1.7x as long as 
 def graph_request(graph_size: int, points: int) -> int:
     """How many sorted neighbours the exported graph asks TopK for, to keep the first
     `graph_size` of: where the heap is slower than selecting onnxruntime's smallest selection
-    count (from about half that count: on one thread, 2048 points, the heap took 109 ms for 208
-    and 61 for 128, selection 62 for 252, the heap 46 for 96), that count; else `graph_size`."""
+    count (from about half that count: on one thread, 2048 points, the heap took 86-109 ms for
+    208 and 59-61 for 128, selection 61-62 for 252, the heap 45-46 for 96), that count; else
+    `graph_size`."""
     selection = math.floor(points**TOPK_SELECTION_EXPONENT) + 1
     return selection if graph_size < selection <= 2 * graph_size else graph_size
 
