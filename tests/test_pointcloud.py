@@ -88,7 +88,12 @@ def test_transforms_sum_each_coordinate_in_one_order_and_keep_the_dtype():
     and shipped figure was computed with), and close to the matrix product."""
     from scipy.spatial.transform import Rotation
 
-    from service.core.geometry import make_transform, rotate_vectors, transform_points
+    from service.core.geometry import (
+        make_transform,
+        rotate_vectors,
+        transform_columns,
+        transform_points,
+    )
 
     rng = np.random.default_rng(6)
     T = make_transform(Rotation.from_rotvec([-0.8, 0.4, 2.1]).as_matrix(), [0.3, 0.5, -0.9])
@@ -99,6 +104,7 @@ def test_transforms_sum_each_coordinate_in_one_order_and_keep_the_dtype():
         rotated += points[:, 2:3] * R[:, 2]
         assert np.array_equal(rotate_vectors(T, points), rotated)
         assert np.array_equal(transform_points(T, points), rotated + t)
+        assert np.array_equal(transform_columns(T, np.ascontiguousarray(points.T)), rotated + t)
         assert transform_points(T, points).dtype == np.float64
         np.testing.assert_allclose(transform_points(T, points), points @ R.T + t, atol=1e-12)
     assert transform_points(T, np.zeros((0, 3))).shape == (0, 3)

@@ -7,25 +7,32 @@ from scipy.spatial.transform import Rotation
 
 def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
     """Points (N, 3) in frame b -> frame a."""
-    return _rotated(T_a_b, points_b, T_a_b[:3, 3])
+    return transform_columns(T_a_b, np.ascontiguousarray(points_b.T))
+
+
+def transform_columns(T_a_b: np.ndarray, columns_b: np.ndarray) -> np.ndarray:
+    """Points given as (3, N) rows of x, y and z in frame b -> (N, 3) in frame a: what
+    transform_points gives, for coordinates computed one axis at a time (a depth image's),
+    without stacking them into points first."""
+    return _rotated(T_a_b, columns_b, T_a_b[:3, 3])
 
 
 def rotate_vectors(T_a_b: np.ndarray, vectors_b: np.ndarray) -> np.ndarray:
     """Directions (N, 3) in frame b -> frame a (rotation only)."""
-    return _rotated(T_a_b, vectors_b, None)
+    return _rotated(T_a_b, np.ascontiguousarray(vectors_b.T), None)
 
 
-def _rotated(T_a_b: np.ndarray, v: np.ndarray, shift: np.ndarray | None) -> np.ndarray:
-    """R v (+ shift) of (N, 3) rows, one output column at a time from contiguous input
-    columns: each element is ((v0 R_j0 + v1 R_j1) + v2 R_j2) (+ t_j), summed in that order.
+def _rotated(T_a_b: np.ndarray, columns: np.ndarray, shift: np.ndarray | None) -> np.ndarray:
+    """R v (+ shift) of N vectors given as (3, N) contiguous coordinate rows, returned as (N, 3),
+    one output coordinate at a time: each element is ((v0 R_j0 + v1 R_j1) + v2 R_j2) (+ t_j),
+    summed in that order.
 
     Not a matrix product: a BLAS call on N x 3 data wakes BLAS threads that then compete with
     open3d's for the cores (measured: the outlier stage ran 1.6x slower); and 2.2x faster than
     broadcasting (N, 1) by (3,) rows on 300 000 points, whose inner loops are 3 long.
     """
     R = T_a_b[:3, :3]
-    columns = np.ascontiguousarray(v.T)
-    out = np.empty((3, len(v)), dtype=np.result_type(v, R))
+    out = np.empty(columns.shape, dtype=np.result_type(columns, R))
     for j in range(3):
         row = out[j]
         np.multiply(columns[0], R[j, 0], out=row)

@@ -29,7 +29,7 @@ import numpy as np
 from service.core.config import LocalizationConfig, PipelineConfig, PreprocessConfig
 from service.core.deadline import Checkpoint, no_deadline
 from service.core.errors import BinNotFoundError
-from service.core.geometry import invert, transform_points
+from service.core.geometry import invert, transform_columns, transform_points
 from service.core.scene import Scene, View
 from service.perception.localization.localize import (
     BinFit,
@@ -65,14 +65,15 @@ def depth_to_points(view: View, max_range_m: float) -> tuple[np.ndarray, np.ndar
     """
     depth = view.depth_m
     valid = np.isfinite(depth) & (depth > 0) & (depth <= max_range_m)
-    v, u = np.nonzero(valid)
-    z = depth[v, u].astype(np.float64)
+    pixels = np.flatnonzero(valid)
+    v, u = np.divmod(pixels, depth.shape[1])
+    z = depth.reshape(-1)[pixels].astype(np.float64)
     K = view.K
     x = (u - K[0, 2]) * z / K[0, 0]
     y = (v - K[1, 2]) * z / K[1, 1]
-    points_camera = np.stack([x, y, z], axis=1)
-    colors = view.color[v, u].astype(np.float32) / 255.0
-    return transform_points(view.T_world_camera, points_camera), colors
+    colors = view.color.reshape(-1, 3)[pixels].astype(np.float32)
+    colors /= 255.0
+    return transform_columns(view.T_world_camera, np.stack([x, y, z])), colors
 
 
 def fuse_views(
