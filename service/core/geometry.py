@@ -14,43 +14,54 @@ def transform_columns(T_a_b: np.ndarray, columns_b: np.ndarray) -> np.ndarray:
     """Points given as (3, N) rows of x, y and z in frame b -> (N, 3) in frame a: what
     transform_points gives, for coordinates computed one axis at a time (a depth image's),
     without stacking them into points first."""
-    return _rotated(T_a_b, columns_b, T_a_b[:3, 3])
+    return _rotated(T_a_b, columns_b, shift=True)
 
 
 def rotate_vectors(T_a_b: np.ndarray, vectors_b: np.ndarray) -> np.ndarray:
     """Directions (N, 3) in frame b -> frame a (rotation only)."""
-    return _rotated(T_a_b, np.ascontiguousarray(vectors_b.T), None)
-
-
-def _rotated(T_a_b: np.ndarray, columns: np.ndarray, shift: np.ndarray | None) -> np.ndarray:
-    """R v (+ shift) of N vectors given as (3, N) contiguous coordinate rows, returned as (N, 3),
-    one output coordinate at a time: each element is ((v0 R_j0 + v1 R_j1) + v2 R_j2) (+ t_j),
-    summed in that order.
-
-    Not a matrix product: a BLAS call on N x 3 data wakes BLAS threads that then compete with
-    open3d's for the cores (measured: the outlier stage ran 1.6x slower); and 2.2x faster than
-    broadcasting (N, 1) by (3,) rows on 300 000 points, whose inner loops are 3 long.
-    """
-    R = T_a_b[:3, :3]
-    out = np.empty(columns.shape, dtype=np.result_type(columns, R))
-    for j in range(3):
-        row = out[j]
-        np.multiply(columns[0], R[j, 0], out=row)
-        row += columns[1] * R[j, 1]
-        row += columns[2] * R[j, 2]
-        if shift is not None:
-            row += shift[j]
-    return out.T
+    return _rotated(T_a_b, np.ascontiguousarray(vectors_b.T), shift=False)
 
 
 def transformed_axis(T_a_b: np.ndarray, points_b: np.ndarray, axis: int) -> np.ndarray:
     """(N,) coordinate `axis` of the points in frame a: transform_points' column to the bit
     (the same products and sums in the same order), at a third of its cost."""
+    x, y, z = points_b[:, 0], points_b[:, 1], points_b[:, 2]
+    return _coordinate(T_a_b, axis, x, y, z, shift=True)
+
+
+def _rotated(T_a_b: np.ndarray, columns: np.ndarray, shift: bool) -> np.ndarray:
+    """R v (+ t) of N vectors given as (3, N) contiguous coordinate rows, returned as (N, 3),
+    one output coordinate at a time (`_coordinate`).
+
+    Not a matrix product: a BLAS call on N x 3 data wakes BLAS threads that then compete with
+    open3d's for the cores (measured: the outlier stage ran 1.6x slower); and 2.2x faster than
+    broadcasting (N, 1) by (3,) rows on 300 000 points, whose inner loops are 3 long.
+    """
+    out = np.empty(columns.shape, dtype=np.result_type(columns, T_a_b))
+    for j in range(3):
+        _coordinate(T_a_b, j, columns[0], columns[1], columns[2], shift, out=out[j])
+    return out.T
+
+
+def _coordinate(
+    T_a_b: np.ndarray,
+    j: int,
+    x: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    shift: bool,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """Coordinate j of R (x, y, z) (+ t) for N vectors given by their (N,) coordinates:
+    ((x R_j0 + y R_j1) + z R_j2) (+ t_j), summed in that order, so that every function here
+    gives the same numbers to the bit."""
     R = T_a_b[:3, :3]
-    out = points_b[:, 0] * R[axis, 0]
-    out += points_b[:, 1] * R[axis, 1]
-    out += points_b[:, 2] * R[axis, 2]
-    return out + T_a_b[axis, 3]
+    out = np.multiply(x, R[j, 0], out=out)
+    out += y * R[j, 1]
+    out += z * R[j, 2]
+    if shift:
+        out += T_a_b[j, 3]
+    return out
 
 
 def along(vectors: np.ndarray, axis: np.ndarray) -> np.ndarray:
