@@ -5,6 +5,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from PIL import Image
 
@@ -145,3 +146,36 @@ def test_eval_scores_a_shipped_model_card_against_either_labels(tmp_path, tiny_d
     assert scene["top1_neutral_share"]["mean"] <= paper["top1_neutral_share"]["mean"]
     assert scene["top1_percent"]["counted"] >= paper["top1_percent"]["counted"]
     assert main(["precision", "--data", str(tiny_dataset), "--method", "model"]) == 2
+
+
+def test_eval_scores_the_hybrid_of_a_shipped_card_and_its_baseline(tmp_path, tiny_dataset):
+    """`--method hybrid --model CARD`: the card's network through onnxruntime times its
+    end effector's baseline, on the card's preprocessing (the service's hybrid scorer); a
+    hybrid without a card is refused."""
+    from service.core.config import PipelineConfig
+    from training.cli.graspd_eval import main
+    from training.data.cache import cached_scenes
+    from training.data.dataset import dataset_end_effectors, folders_by_split
+    from training.eval.evaluate import baseline_method, card_method, hybrid_method
+
+    card = ROOT / "models" / "gripper.json"
+    out = tmp_path / "hybrid"
+    argv = ["precision", "--data", str(tiny_dataset), "--method", "hybrid", "--model", str(card)]
+    argv += ["--splits", "test1", "--runs", "1", "--points", "512", "--out", str(out)]
+    assert main(argv) == 0
+    report = json.loads((out / "eval.json").read_text())
+    assert report["method"] == "hybrid" and report["model"] == str(card)
+    assert report["results"]["gripper"]["test1"]["scenes"] == 16
+
+    effectors = dataset_end_effectors(tiny_dataset)
+    network, hybrid = card_method(card), hybrid_method(card, effectors)
+    baseline = baseline_method("gripper", effectors)
+    folders = folders_by_split(tiny_dataset)["test1"]
+    pipeline = PipelineConfig(preprocess=network.preprocess)
+    scene = cached_scenes(folders, tiny_dataset / "cache", pipeline, 1, "scene")[0]
+    sample = np.arange(0, len(scene.points_bin), max(len(scene.points_bin) // 512, 1))[:512]
+    product = network.scorer(scene, sample) * baseline.scorer(scene, sample)
+    np.testing.assert_array_equal(hybrid.scorer(scene, sample), product)
+    assert product.max() > 0
+
+    assert main(["precision", "--data", str(tiny_dataset), "--method", "hybrid"]) == 2

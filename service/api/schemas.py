@@ -34,6 +34,8 @@ a cup's diameter, so the robot gets distinct picks rather than one spot five tim
 
 EndEffector = Literal["suction", "gripper"]
 Frame = Literal["bin", "camera", "world"]
+ScorerName = Literal["model", "hybrid", "baseline", "random"]
+"""The scorer that ran for an end effector (service.core.config.ScorerPolicy says each)."""
 END_EFFECTORS: tuple[EndEffector, ...] = ("suction", "gripper")
 FRAMES: tuple[Frame, ...] = ("bin", "camera", "world")
 
@@ -186,8 +188,8 @@ class BinInfo(_Message):
 class ScorerInfo(_Message):
     """Which scorer ran for an end effector."""
 
-    scorer: Literal["model", "baseline", "random"]
-    model: str = Field(default="", description="model name; empty for baseline")
+    scorer: ScorerName
+    model: str = Field(default="", description="model name; empty for baseline and random")
     version: str = Field(default="", description="first 12 hex digits of the ONNX sha256")
 
 
@@ -268,7 +270,7 @@ class StatsRow(_Message):
 
     cell: str = Field(description="empty: requests that named no cell")
     end_effector: EndEffector
-    scorer: Literal["model", "baseline", "random"]
+    scorer: ScorerName
     model: str
     version: str
     requests: int = Field(description="answered requests this scorer ran in")

@@ -37,11 +37,13 @@ PAPER_NUM_POINTS = 8192
 """The paper's point count (its Fig. 10), against which runs state their deviation."""
 
 
-ScorerPolicy = Literal["auto", "model", "baseline", "random"]
+ScorerPolicy = Literal["auto", "model", "hybrid", "baseline", "random"]
 """Which scorer an end effector gets: its network when a card is there, else the non-learned
-baseline (auto); the network or refuse to start (model); the baseline (baseline); uniform
-random scores on the sampled points (random: the control that pick-success figures are read
-against, never for a cell; every answer warns)."""
+baseline (auto); the network or refuse to start (model); the network's score times the
+baseline's when a card is there, else the baseline (hybrid: the learned ranking where the
+geometry says the tool fits); the baseline (baseline); uniform random scores on the sampled
+points (random: the control that pick-success figures are read against, never for a cell;
+every answer warns)."""
 RANDOM_CONTROL_SEED = 0
 """Seed of the random control's scores: the same request gets the same grasps."""
 

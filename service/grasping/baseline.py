@@ -7,6 +7,7 @@ service's fallback when no model is there. Arrays in, arrays out; bin frame, met
   the point is the top of what is around it, and two fingers placed either side of it, at
   some opening up to the maximum, reach down far enough without touching anything; high in
   the pile.
+- Hybrid: a network's scores times the baseline's (the `hybrid` scorer policy).
 """
 
 from __future__ import annotations
@@ -42,6 +43,16 @@ def suction_scores(
     z = points_bin[query, 2]
     on_top = pile_top_weight(z, float(points_bin[:, 2].max()))
     return np.where(reachable & (z > 0.005) & (patch.count >= 8), flat * on_top, 0.0)
+
+
+def hybrid_scores(network_scores: np.ndarray, baseline_scores: np.ndarray) -> np.ndarray:
+    """(M,) or (16, M): a network's raw scores times the baseline's on the same points (and
+    angles). The baseline is zero where the geometry rules the tool out (not a local top or no
+    room for the fingers; a cup out of reach or on the floor) and small where it fits badly, and
+    carries the pile-top weight; the network ranks what is left by what it learned of parts.
+    On the val split this lifted the gripper's top-1 above both alone (docs/training.md,
+    Hybrid scorers)."""
+    return network_scores * baseline_scores
 
 
 def pile_top_weight(z_m: np.ndarray, top_m: float) -> np.ndarray:

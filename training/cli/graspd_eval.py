@@ -20,6 +20,7 @@ from training.eval.evaluate import (
     baseline_method,
     card_method,
     evaluate_on_splits,
+    hybrid_method,
     run_method,
 )
 from training.eval.precision_report import write_report
@@ -40,10 +41,11 @@ def _precision_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", type=Path, required=True, help="dataset folder (manifest.json)")
     p.add_argument(
         "--method",
-        choices=["baseline", "model"],
+        choices=["baseline", "model", "hybrid"],
         default="baseline",
         help="scorer: baseline = the service's non-learned scorer; model = a trained network "
-        "(--model)",
+        "(--model); hybrid = a shipped network's scores times the baseline's (--model CARD.json, "
+        "the service's hybrid scorer)",
     )
     p.add_argument(
         "--model",
@@ -95,6 +97,13 @@ def _run_precision(args: argparse.Namespace) -> int:
     methods: list[Method] = [baseline_method(e, end_effectors) for e in args.effector]
     if args.method == "model":
         methods = [_model_method(args.model)]
+        results["model"] = str(args.model)
+    elif args.method == "hybrid":
+        if args.model is None or args.model.suffix != ".json" or not args.model.is_file():
+            raise GraspdError(
+                f"--method hybrid needs --model CARD.json (a shipped model card); got {args.model}"
+            )
+        methods = [hybrid_method(args.model, end_effectors)]
         results["model"] = str(args.model)
     for method in methods:
         results["results"][method.effector] = evaluate_on_splits(

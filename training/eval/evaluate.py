@@ -14,7 +14,7 @@ import numpy as np
 
 from service.core.config import EndEffectorConfig, PipelineConfig, PreprocessConfig
 from service.core.errors import GraspdError
-from service.grasping.baseline import gripper_scores, suction_scores
+from service.grasping.baseline import gripper_scores, hybrid_scores, suction_scores
 from service.grasping.inference import AffordanceModel, network_input
 from service.grasping.model_card import load_card
 from service.perception.pipeline import sample_indices
@@ -100,6 +100,18 @@ def card_method(card_path: Path) -> Method:
     card = load_card(card_path)
     model = AffordanceModel.from_card(card, card_path.parent)
     return onnx_method(model, card.preprocessing)
+
+
+def hybrid_method(card_path: Path, end_effectors: EndEffectorConfig) -> Method:
+    """A shipped network's scores times its end effector's baseline's, on the card's
+    preprocessing: the service's `hybrid` scorer (service.grasping.baseline.hybrid_scores)."""
+    network = card_method(card_path)
+    baseline = baseline_method(network.effector, end_effectors)
+    return Method(
+        network.effector,
+        lambda s, idx: hybrid_scores(network.scorer(s, idx), baseline.scorer(s, idx)),
+        network.preprocess,
+    )
 
 
 def evaluate(
