@@ -241,7 +241,7 @@ def _run_rows(
     rows: dict[tuple[str, str, str, int], Row] = {}
     with Server(flags) as server:
         scorers = httpx.get(f"{server.http}/v1/models").json()["scorers"]
-        networks = [e for e, s in scorers.items() if s["scorer"] == "model"]
+        networks = [e for e, s in scorers.items() if s["scorer"] in ("model", "hybrid")]
         print(
             f"\nserver: {' '.join(flags) or 'defaults'}; scorers: "
             + ", ".join(f"{e} {s['scorer']}" for e, s in scorers.items())

@@ -8,6 +8,7 @@ import pytest
 from service.core.config import (
     GRIPPER_TIP_CLEARANCE_M,
     PILE_TOP_WEIGHT_ON_FLOOR,
+    SUPPORT_CLEARANCE_M,
     SuctionCup,
     TwoFingerGripper,
 )
@@ -280,17 +281,23 @@ def test_the_gripper_baseline_prefers_the_top_of_the_pile():
 
 
 def test_both_end_effectors_scored_side_by_side_give_what_each_gives_alone():
-    """The second end effector is scored on another thread beside the first: the answer for
-    both is each one's grasps, merged by score, exactly as one at a time gives them."""
+    """The second end effector is scored on another thread beside the first, each network on
+    its one-thread session (BESIDE_THREADS): the answer for both is each one's grasps, merged
+    by score, exactly as one at a time gives them on all cores."""
     from pathlib import Path
 
     from service.api.schemas import DetectOptions
     from service.client import load_request
     from service.core.scene import sample_scene_dir
-    from service.grasping.detector import Detector
+    from service.grasping.detector import BESIDE_THREADS, Detector
 
     models = Path(__file__).resolve().parent.parent / "models"
-    detector = Detector(models, {"suction": "auto", "gripper": "baseline"})
+    detector = Detector(models, {"suction": "auto", "gripper": "hybrid"})
+    for loaded in detector.models.values():
+        assert loaded.beside is not loaded.network
+        options = loaded.beside.session.get_session_options()
+        assert options.intra_op_num_threads == BESIDE_THREADS
+        assert loaded.network.session.get_session_options().intra_op_num_threads == 0
 
     def grasps(*effectors: str) -> list[tuple]:
         request = load_request(sample_scene_dir(), DetectOptions(end_effectors=list(effectors)))
@@ -321,3 +328,61 @@ def test_a_failing_end_effector_beside_the_first_fails_the_request(monkeypatch):
     monkeypatch.setattr(detector, "_gripper", broken)
     with pytest.raises(RuntimeError, match="gripper stage failed"):
         detector.detect(load_request(sample_scene_dir()))
+
+
+def test_the_hybrid_scorer_is_the_network_times_the_baseline():
+    """`hybrid`: each sampled point's score is the network's raw score times the baseline's
+    (which carries the pile-top weight), for either end effector; the answer names the scorer
+    and the network, and the grasps are ranked by those scores."""
+    from pathlib import Path
+
+    from service.client import load_request
+    from service.core.scene import sample_scene_dir
+    from service.grasping.baseline import gripper_scores_on, suction_scores
+    from service.grasping.detector import Detector, scene_from_request
+    from service.perception.heightmap import occupancy_heightmap
+    from service.perception.pipeline import preprocess
+
+    models = Path(__file__).resolve().parent.parent / "models"
+    detector = Detector(models, {"suction": "hybrid", "gripper": "hybrid"})
+    request = load_request(sample_scene_dir())
+    answer, trace = detector.detect_traced(request)
+    assert {e: s.scorer for e, s in answer.scorers.items()} == {
+        "suction": "hybrid",
+        "gripper": "hybrid",
+    }
+    assert answer.scorers["gripper"].model == detector.models["gripper"].card.name
+
+    result = preprocess(scene_from_request(request, None), detector.pipeline)
+    i = result.sample
+    points, colors, normals = result.points_bin[i], result.colors[i], result.normals_bin[i]
+    cup, gripper = detector.effectors.suction, detector.effectors.gripper
+    grid, height = occupancy_heightmap(result.points_bin, result.bin_size_m)
+    baselines = {
+        "suction": suction_scores(result.points_bin, result.normals_bin, i, cup),
+        "gripper": gripper_scores_on(grid, height, points, gripper),
+    }
+    above = points[:, 2] > SUPPORT_CLEARANCE_M
+    for effector, baseline in baselines.items():
+        network = detector.models[effector].network.scores(points, colors, normals)
+        expected = np.where(above, network * baseline, 0.0)
+        if effector == "gripper":
+            expected = expected.max(axis=0)
+        np.testing.assert_allclose(trace.scores[effector], expected, rtol=1e-6, atol=0)
+        assert trace.scores[effector].max() > 0
+        returned = [g.score for g in answer.grasps if g.end_effector == effector]
+        assert returned and returned == sorted(returned, reverse=True)
+        assert returned[0] <= expected.max() + 5e-6  # answers round scores to 5 decimals
+
+
+def test_a_second_session_only_where_two_networks_share_the_cores_by_default():
+    """One network loaded, or a thread count given: no one-thread session is made."""
+    from pathlib import Path
+
+    from service.grasping.detector import Detector
+
+    models = Path(__file__).resolve().parent.parent / "models"
+    alone = Detector(models, {"suction": "auto", "gripper": "baseline"}).models["suction"]
+    assert alone.beside is alone.network
+    given = Detector(models, {"suction": "auto", "gripper": "hybrid"}, threads=2).models
+    assert all(m.beside is m.network for m in given.values())

@@ -14,6 +14,7 @@ import io
 import logging
 import time
 import uuid
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -62,7 +63,12 @@ from service.core.scene import (
     declared_pixels,
     parse_scene_spec,
 )
-from service.grasping.baseline import gripper_scores_on, pile_top_weight, suction_scores
+from service.grasping.baseline import (
+    gripper_scores_on,
+    hybrid_scores,
+    pile_top_weight,
+    suction_scores,
+)
 from service.grasping.drawing import draw_grasps
 from service.grasping.grasp_geometry import (
     GraspPose,
@@ -75,7 +81,7 @@ from service.grasping.grasp_geometry import (
     suction_rotations,
 )
 from service.grasping.gripper_angles import GRIPPER_ANGLES, gripper_angle_rad
-from service.grasping.inference import AffordanceModel
+from service.grasping.inference import CUDA_PROVIDER, AffordanceModel
 from service.grasping.model_card import ModelCard, find_cards, pipeline_for
 from service.perception.heightmap import occupancy_heightmap
 from service.perception.pipeline import PreprocessResult, preprocess
@@ -84,6 +90,11 @@ log = logging.getLogger("graspd.detect")
 
 CANDIDATES = 2000
 """Best-scored points turned into poses per end effector before walls and spreading."""
+BESIDE_THREADS = 1
+"""onnxruntime threads of each network's second session, used when a request scores two
+networks side by side (`--threads 0`, on the CPU): one core each rather than both sessions
+contending for both cores; whole detections with the suction network and the gripper hybrid
+were 14-15 % sooner (docs/benchmarks.md, Latency). A request with one network keeps all cores."""
 CANDIDATE_BATCH = 64
 """Candidates whose cup patches or gripper openings are measured at a time, best first, until
 top_k grasps are kept: most answers need only the first batches (a cup patch costs about
@@ -145,9 +156,16 @@ Scored = tuple[list[GraspPose], np.ndarray, dict[str, int]]
 class LoadedModel:
     card: ModelCard
     network: AffordanceModel
+    beside: AffordanceModel
+    """The same network for requests that score another network beside it (BESIDE_THREADS);
+    `network` itself where the thread count was given or it runs on a GPU."""
 
-    def info(self) -> ScorerInfo:
-        return ScorerInfo(scorer="model", model=self.card.name, version=self.card.onnx.sha256[:12])
+    def info(self, hybrid: bool = False) -> ScorerInfo:
+        return ScorerInfo(
+            scorer="hybrid" if hybrid else "model",
+            model=self.card.name,
+            version=self.card.onnx.sha256[:12],
+        )
 
 
 class Detector:
@@ -176,12 +194,13 @@ class Detector:
                     f"{effector} scorer 'model' asked for, but {models_dir} has no {effector} "
                     "model card"
                 )
-            if card is not None and choice in ("auto", "model"):
+            if card is not None and choice in ("auto", "model", "hybrid"):
                 chosen[effector] = card
             else:
                 kind = "random control scorer" if choice == "random" else "baseline scorer"
                 log.info(kind, extra={"effector": effector, "policy": choice})
         self.random = {e for e in END_EFFECTORS if policy.get(e) == "random"}
+        self.hybrid = {e for e in chosen if policy.get(e) == "hybrid"}
         self._beside = ThreadPoolExecutor(thread_name_prefix="effector")
         """Scores the second end effector beside the first (onnxruntime and most of numpy's
         work leave the GIL, so the two share the cores)."""
@@ -189,7 +208,10 @@ class Detector:
         self.models: dict[str, LoadedModel] = {}
         for effector, card in chosen.items():
             network = AffordanceModel.from_card(card, models_dir, threads, device)
-            self.models[effector] = LoadedModel(card, network)
+            beside = network
+            if threads == 0 and len(chosen) > 1 and CUDA_PROVIDER not in network.providers:
+                beside = AffordanceModel.from_card(card, models_dir, BESIDE_THREADS, device)
+            self.models[effector] = LoadedModel(card, network, beside)
             log.info(
                 "loaded model",
                 extra={"effector": effector, "model": card.name, "providers": network.providers},
@@ -203,7 +225,7 @@ class Detector:
     def scorers(self) -> dict[str, ScorerInfo]:
         """Which scorer runs for each end effector."""
         return {
-            e: self.models[e].info()
+            e: self.models[e].info(hybrid=e in self.hybrid)
             if e in self.models
             else ScorerInfo(scorer="random" if e in self.random else "baseline")
             for e in END_EFFECTORS
@@ -245,14 +267,14 @@ class Detector:
         result = preprocess(scene, self.pipeline, checkpoint)
         timings.update({k: v for k, v in result.timings_ms.items() if k != "total"})
 
+        side_by_side = len([e for e in dict.fromkeys(wanted) if e in self.models]) > 1
+
         def score(effector: str) -> tuple[Scored, float]:
             checkpoint(f"{effector} scoring")
             t = time.perf_counter()
-            scored = (
-                self._suction(result, effectors.suction, workspace, top_k, spacing, checkpoint)
-                if effector == "suction"
-                else self._gripper(result, effectors.gripper, workspace, top_k, spacing, checkpoint)
-            )
+            tool = effectors.suction if effector == "suction" else effectors.gripper
+            measure = self._suction if effector == "suction" else self._gripper
+            scored = measure(result, tool, workspace, top_k, spacing, checkpoint, side_by_side)
             return scored, _ms(t)
 
         first, *others = dict.fromkeys(wanted)
@@ -315,14 +337,23 @@ class Detector:
         )
         return response, trace
 
-    def _network_scores(self, effector: str, result: PreprocessResult) -> np.ndarray:
+    def _network_scores(
+        self,
+        effector: str,
+        result: PreprocessResult,
+        baseline: Callable[[], np.ndarray],
+        side_by_side: bool,
+    ) -> np.ndarray:
         """The network's (M,) or (16, M) scores on the sampled points, weighted towards the
-        top of the pile as the baselines are."""
+        top of the pile as the baselines are; for a hybrid scorer, times the `baseline`'s
+        scores (which carry that weight). `side_by_side`: another network runs beside it."""
         i = result.sample
         points = result.points_bin[i]
-        scores = self.models[effector].network.scores(
-            points, result.colors[i], result.normals_bin[i]
-        )
+        loaded = self.models[effector]
+        network = loaded.beside if side_by_side else loaded.network
+        scores = network.scores(points, result.colors[i], result.normals_bin[i])
+        if effector in self.hybrid:
+            return hybrid_scores(scores, baseline())
         return scores * pile_top_weight(points[:, 2], float(points[:, 2].max()))
 
     def _suction(
@@ -333,15 +364,20 @@ class Detector:
         top_k: int,
         spacing: float,
         checkpoint: Checkpoint,
+        side_by_side: bool,
     ) -> Scored:
         i = result.sample
         points, normals = result.points_bin[i], result.normals_bin[i]
+
+        def baseline() -> np.ndarray:
+            return suction_scores(result.points_bin, result.normals_bin, i, cup)
+
         if "suction" in self.models:
-            scores = self._network_scores("suction", result)
+            scores = self._network_scores("suction", result, baseline, side_by_side)
         elif "suction" in self.random:
             scores = np.random.default_rng(RANDOM_CONTROL_SEED).random(len(points))
         else:
-            scores = suction_scores(result.points_bin, result.normals_bin, i, cup)
+            scores = baseline()
         scores = np.where(points[:, 2] > SUPPORT_CLEARANCE_M, scores, 0.0)  # never the support
         order = np.argsort(-scores, kind="stable")[:CANDIDATES]
         order = order[scores[order] > 0]
@@ -383,17 +419,22 @@ class Detector:
         top_k: int,
         spacing: float,
         checkpoint: Checkpoint,
+        side_by_side: bool,
     ) -> Scored:
         i = result.sample
         points = result.points_bin[i]
         grid, height = occupancy_heightmap(result.points_bin, result.bin_size_m)
+
+        def baseline() -> np.ndarray:
+            return gripper_scores_on(grid, height, points, gripper)
+
         if "gripper" in self.models:
-            scores = self._network_scores("gripper", result)
+            scores = self._network_scores("gripper", result, baseline, side_by_side)
         elif "gripper" in self.random:
             rng = np.random.default_rng(RANDOM_CONTROL_SEED)
             scores = rng.random((GRIPPER_ANGLES, len(points)))
         else:
-            scores = gripper_scores_on(grid, height, points, gripper)
+            scores = baseline()
         scores = np.where(points[:, 2] > SUPPORT_CLEARANCE_M, scores, 0.0)  # never the support
         flat = np.argsort(-scores.ravel(), kind="stable")[:CANDIDATES]
         flat = flat[scores.ravel()[flat] > 0]

@@ -39,14 +39,15 @@ class ServerSettings(BaseSettings):
     )
     suction_scorer: ScorerPolicy = Field(
         "auto",
-        description="auto (the network when its card is there), model, baseline, or random (a "
-        "control for graspd-eval picks, never for a cell)",
+        description="auto (the network when its card is there), model (the network or refuse "
+        "to start), hybrid (the network's score times the baseline's, when its card is there), "
+        "baseline, or random (a control for graspd-eval picks, never for a cell)",
     )
     gripper_scorer: ScorerPolicy = Field(
-        "baseline",
-        description="as --suction-scorer; baseline by default: the shipped gripper network "
-        "picks more often on known parts but less on novel ones, finds no gripper grasp on one "
-        "of the two real scenes where the baseline does, and costs 27-83 ms more a request "
+        "hybrid",
+        description="as --suction-scorer; hybrid by default: the shipped gripper network times "
+        "the baseline picked 83.3 / 73.0 % on Test 1 / Test 2 against the baseline's 71.3 / "
+        "71.0 (the second within the intervals) and the network's 88.0 / 63.0 "
         "(docs/picks.md; README, Scorers)",
     )
     num_points: int | None = Field(
