@@ -158,7 +158,8 @@ class LoadedModel:
     network: AffordanceModel
     beside: AffordanceModel
     """The same network for requests that score another network beside it (BESIDE_THREADS);
-    `network` itself where the thread count was given or it runs on a GPU."""
+    `network` itself where it is the only network loaded, the thread count was given or it runs
+    on a GPU."""
 
     def info(self, hybrid: bool = False) -> ScorerInfo:
         return ScorerInfo(
