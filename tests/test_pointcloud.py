@@ -54,6 +54,57 @@ def test_statistical_outliers_are_removed():
     assert keep[:-2].mean() > 0.95
 
 
+def _rough_surface(seed: int, n: int) -> np.ndarray:
+    """A wavy 20 x 20 cm surface with millimetre noise and a few stray points above it."""
+    rng = np.random.default_rng(seed)
+    xy = rng.uniform(0, 0.2, (n, 2))
+    z = 0.02 * np.sin(30 * xy[:, 0]) * np.cos(20 * xy[:, 1]) + rng.normal(0, 0.001, n)
+    stray = np.c_[rng.uniform(0, 0.2, (20, 2)), rng.uniform(0.05, 0.1, 20)]
+    return np.r_[np.c_[xy, z], stray]
+
+
+def test_the_outlier_filter_keeps_what_open3d_keeps():
+    """The same statistic as open3d's filter (the point itself the first of its neighbours,
+    the sample standard deviation): the same mask."""
+    import open3d as o3d
+
+    cloud = _rough_surface(2, 8000)
+    _, kept = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud)).remove_statistical_outlier(
+        nb_neighbors=20, std_ratio=2.0
+    )
+    expected = np.zeros(len(cloud), bool)
+    expected[np.asarray(kept)] = True
+    mask = statistical_outlier_mask(cloud, 20, 2.0)
+    assert (~mask).sum() >= 20  # the stray points
+    np.testing.assert_array_equal(mask, expected)
+
+
+def test_the_outlier_filter_leaves_the_gil():
+    """A thread ticking every millisecond keeps ticking while the outlier filter runs: open3d's
+    held the GIL for its whole run (50-130 ms on the bundled and real scenes), stalling the
+    server's event loop and the other worker's request."""
+    import threading
+    import time
+
+    cloud = _rough_surface(5, 200_000)
+    ticks, done = [], threading.Event()
+
+    def tick():
+        while not done.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.001)
+
+    ticker = threading.Thread(target=tick)
+    ticker.start()
+    start = time.perf_counter()
+    statistical_outlier_mask(cloud, 20, 2.0)
+    took = time.perf_counter() - start
+    done.set()
+    ticker.join()
+    during = [t for t in ticks if start < t < start + took]
+    assert took > 0.05 and len(during) >= 10, (took, len(during))
+
+
 def test_in_box_finds_the_points_inside_a_box_edges_included():
     """in_box narrows one axis at a time; it must find what comparing all three does, the
     points on the box's faces included, in ascending order."""

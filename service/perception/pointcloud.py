@@ -10,9 +10,14 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 import scipy.fft
+from scipy.spatial import cKDTree
 
 MAX_NORMAL_GRID_CELLS = 4_000_000
 """Above this many grid cells (large extents), `estimate_normals` coarsens its cells."""
+KNN_WORKERS = -1
+"""Threads of the k-d tree searches (-1: every core). scipy's searches leave Python's GIL;
+open3d's hold it for their whole run (50-130 ms for the outlier filter on the bundled and
+real scenes), which stalled the server's event loop and the other worker's request."""
 
 
 @dataclass(frozen=True)
@@ -71,16 +76,15 @@ def _group_mean(values: np.ndarray, inverse: np.ndarray, counts: np.ndarray) -> 
 def statistical_outlier_mask(
     points: np.ndarray, neighbors: int = 20, std_ratio: float = 2.0
 ) -> np.ndarray:
-    """(N,) bool, True for inliers: mean distance to the `neighbors` nearest points is within
-    `std_ratio` standard deviations of the cloud's average (as open3d's statistical filter)."""
-    mask = np.zeros(len(points), dtype=bool)
+    """(N,) bool, True for inliers: mean distance to the `neighbors` nearest points (the point
+    itself the first of them) under the cloud's average of it plus `std_ratio` standard
+    deviations, as open3d's statistical filter (the same mask on the bundled and real scenes)."""
     if len(points) <= neighbors:
-        mask[:] = True
-        return mask
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    _, kept = cloud.remove_statistical_outlier(nb_neighbors=neighbors, std_ratio=std_ratio)
-    mask[np.asarray(kept, dtype=np.int64)] = True
-    return mask
+        return np.ones(len(points), dtype=bool)
+    tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+    distances, _ = tree.query(points, k=neighbors, workers=KNN_WORKERS)
+    mean = distances.mean(axis=1)
+    return mean < mean.mean() + std_ratio * mean.std(ddof=1)
 
 
 def estimate_normals(
@@ -163,7 +167,9 @@ def nearby_normals(
     points: np.ndarray, radius_m: float, max_nn: int, viewpoint: np.ndarray | None = None
 ) -> np.ndarray:
     """(N, 3) normals from at most `max_nn` neighbours within `radius_m` (open3d), for coarse
-    clouds where speed matters more than a fixed neighbourhood."""
+    clouds where speed matters more than a fixed neighbourhood. open3d holds the GIL meanwhile
+    (20 ms on the bundled sample's coarse cloud); scipy's tree, which leaves it, took twice
+    as long with the covariances in numpy."""
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius_m, max_nn))
     return orient_normals(points, np.asarray(cloud.normals), viewpoint)

@@ -54,8 +54,9 @@ from service.perception.pointcloud import nearby_normals, voxel_downsample
 Size = tuple[float, float, float]
 
 _HYPOTHESIS_THREADS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="localize")
-"""Hypotheses are refined two at a time: open3d's ICP and normals and most of numpy's work
-leave the GIL, so one request's localization uses both cores."""
+"""Hypotheses are refined two at a time: most of numpy's work leaves the GIL, so one request's
+localization uses both cores where it is numpy's (open3d's normals and ICP hold the GIL, up to
+20 ms a call on the bundled and real scenes)."""
 
 
 @dataclass(frozen=True)
