@@ -2,9 +2,10 @@
 held by C code that does not release it): the longest wait of a thread that asks to run every
 millisecond, beside detections in-process and, with --overload, inside a real server under
 benchmarks/load.py's overload row (8 clients, one worker, 20 % bad requests, a deadline many
-requests reach). The event loop that answers 504 at a deadline is such a thread: a stall of
-150 ms makes an answer late (load.py's bound is 100 ms after the deadline, the server answers
-50 ms before it). Run, from the repository root:
+requests reach), with Python's cyclic collections there (each holds the GIL). The event loop
+that answers 504 at a deadline is such a thread: a stall of 150 ms makes an answer late
+(load.py's bound is 100 ms after the deadline, the server answers 50 ms before it). Run, from
+the repository root:
 
     python benchmarks/gil_stalls.py [--calls 4] [--overload] [-- serve flags as KEY=VALUE]
 """
@@ -12,6 +13,7 @@ requests reach). The event loop that answers 504 at a deadline is such a thread:
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import tempfile
 import threading
@@ -67,6 +69,35 @@ class Ticker:
         )
 
 
+class Collections:
+    """Python's cyclic collections while it is entered: how long each took (the GIL held)."""
+
+    def __init__(self) -> None:
+        self.pauses_s: list[tuple[float, int]] = []
+        self._began = 0.0
+
+    def _record(self, phase: str, info: dict) -> None:
+        if phase == "start":
+            self._began = time.perf_counter()
+        else:
+            self.pauses_s.append((time.perf_counter() - self._began, info["generation"]))
+
+    def __enter__(self) -> Collections:
+        gc.callbacks.append(self._record)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        gc.callbacks.remove(self._record)
+
+    def summary(self) -> str:
+        full = [p for p, generation in self.pauses_s if generation == 2]
+        longest = max((p for p, _ in self.pauses_s), default=0.0)
+        return (
+            f"{len(self.pauses_s)} collections, the longest {longest * 1000:.0f} ms; "
+            f"{len(full)} full, {max(full, default=0.0) * 1000:.0f} ms at most"
+        )
+
+
 def in_process(settings: ServerSettings, calls: int) -> None:
     """Each scene's detection `calls` times (after a warm-up) with the ticker beside it."""
     detector = Detector(
@@ -97,8 +128,16 @@ def overload(settings: ServerSettings, seconds: float, deadline_s: float) -> Non
             )
         )  # fmt: skip
         servers.start()
+        tracked, frozen = len(gc.get_objects()), gc.get_freeze_count()
+        start = time.perf_counter()
+        gc.collect()
+        print(
+            f"- {interface} server started: a full collection took "
+            f"{(time.perf_counter() - start) * 1000:.0f} ms ({tracked} objects tracked, "
+            f"{frozen} frozen)"
+        )
         try:
-            with Ticker() as ticker:
+            with Ticker() as ticker, Collections() as collections:
                 row = load.run_level(
                     f"http://127.0.0.1:{servers.http_port}",
                     f"127.0.0.1:{servers.grpc_port}",
@@ -116,7 +155,7 @@ def overload(settings: ServerSettings, seconds: float, deadline_s: float) -> Non
             f"- {interface}, 8 clients, {seconds:g} s, deadline {deadline_s:g} s: "
             f"{row['requests']} answers, {row['deadline_share']:.0%} at the deadline, "
             f"latest {row['worst_after_deadline_ms']:.0f} ms after it, late {row['late']}; "
-            f"server process: {ticker.summary()}"
+            f"server process: {ticker.summary()}; {collections.summary()}"
         )
 
 

@@ -4,6 +4,7 @@ bounded per request and per server; deadlines stop the work; idle streams cannot
 
 from __future__ import annotations
 
+import gc
 import importlib
 import io
 import json
@@ -440,6 +441,24 @@ def _load_benchmark():
     if benchmarks not in sys.path:
         sys.path.insert(0, benchmarks)
     return importlib.import_module("load")
+
+
+def test_what_start_up_made_is_frozen_out_of_the_collector(tmp_path):
+    """While serving, a full collection scans only what requests made: scanning a started
+    server's 180 000 objects took 103 ms with the GIL held, and one such collection in the
+    middle of the overload test below stalled every thread 140-165 ms. Stopping thaws them."""
+    from service.serve.servers import Servers
+    from service.serve.settings import ServerSettings
+
+    servers = Servers(
+        ServerSettings(host="127.0.0.1", http_port=0, grpc_port=0, data_dir=tmp_path, warmup=False)
+    )
+    servers.start()
+    try:
+        assert gc.get_freeze_count() > 10 * len(gc.get_objects())
+    finally:
+        servers.stop()
+    assert gc.get_freeze_count() == 0
 
 
 @pytest.mark.parametrize("interface", ["http", "grpc"])

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import gc
 import ipaddress
 import logging
 import threading
@@ -44,7 +45,13 @@ class Servers:
         return self.http.servers[0].sockets[0].getsockname()[1]
 
     def start(self) -> None:
-        """Bind both, warm up, become ready; returns once both accept requests."""
+        """Bind both, warm up, become ready; returns once both accept requests.
+
+        What start-up made (modules, models, the warm-up's objects) lives as long as the
+        server, so it is frozen out of Python's cyclic collector (gc.freeze; `stop` thaws it):
+        a full collection then scans only what requests made. Scanning it all took 103 ms for
+        the 180 000 objects of a started server, with the GIL held: every thread stalled, the
+        event loop that answers at a deadline too."""
         self.grpc.start()
         self._http_thread.start()
         while not self.http.started:
@@ -54,6 +61,8 @@ class Servers:
                 )
             time.sleep(0.02)
         self.service.warm_up()
+        gc.collect()
+        gc.freeze()
         mark_serving(self.grpc)
         if self.settings.api_key is None and not _loopback(self.settings.host):
             log.warning(
@@ -80,6 +89,7 @@ class Servers:
         grpc_done.wait(self.settings.grace_s + 5)
         self.service.queue.shutdown()
         self.service.records.close()
+        gc.unfreeze()
         log.info("stopped")
 
 
