@@ -32,7 +32,5 @@ def test_the_latency_benchmark_prints_every_row():
     for r in client_rows:
         assert re.fullmatch(r"\d+/\d+/\d+", r[4]), r
         ratio = r[7].rstrip(" |")
-        assert (ratio == "no network") == (r[1] == "gripper"), r  # the gripper's baseline
-        if ratio != "no network":
-            assert float(ratio) > 1.0, r  # a whole request costs more than its network
+        assert float(ratio) > 1.0, r  # both default scorers run a network; a request costs more
     assert "| scene | end effectors | decode | points | localize |" in text

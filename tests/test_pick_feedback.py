@@ -55,7 +55,7 @@ def test_feedback_over_http_grpc_and_the_cli_is_counted(start_servers, sample_sc
     assert reply.json()["end_effector"] == "suction" and not reply.json()["replaced"]
     with GraspdClient(f"grpc://127.0.0.1:{servers.grpc_port}") as client:
         stored = client.feedback(answer.request_id, by_effector["gripper"], "dropped")
-        assert (stored.end_effector, stored.scorer.scorer) == ("gripper", "baseline")
+        assert (stored.end_effector, stored.scorer.scorer) == ("gripper", "hybrid")
         with pytest.raises(ClientError) as refused:
             client.feedback("no-such-request", 1, "picked")
         assert refused.value.kind == "unknown_request"

@@ -187,8 +187,8 @@ def test_graspd_eval_picks_judges_a_running_servers_grasps(
     argv = ["picks", "--data", str(tiny_dataset), "--url", f"{transport}://127.0.0.1:{port}"]
     assert main([*argv, "--splits", "test1", "--out", str(out)]) == 0
     report = json.loads((out / "picks.json").read_text())
-    # the server's defaults: the suction network, the gripper baseline (see ServerSettings)
-    for effector, scorer in (("suction", "model"), ("gripper", "baseline")):
+    # the server's defaults: the suction network, the gripper hybrid (see ServerSettings)
+    for effector, scorer in (("suction", "model"), ("gripper", "hybrid")):
         entry = report["results"][effector]["test1"]
         (scene,) = entry["scenes"]
         assert scene["scorer"] == scorer and 1 <= len(scene["verdicts"]) <= 5

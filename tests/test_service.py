@@ -105,7 +105,8 @@ def test_http_detect_sample_both_effectors(server, sample_scene):
     assert len([g for g in response.grasps if g.end_effector == "suction"]) == 5
     assert response.scorers["suction"].scorer == "model"
     assert len(response.scorers["suction"].version) == 12
-    assert response.scorers["gripper"].scorer == "baseline"
+    assert response.scorers["gripper"].scorer == "hybrid"
+    assert len(response.scorers["gripper"].version) == 12
     assert response.bin.localized and response.bin.fit_quality > 0.9
     assert {"decode", "localize", "suction", "gripper", "total"} <= set(response.timings_ms)
 
@@ -282,7 +283,7 @@ def test_health_models_metrics_openapi(server, sample_scene):
     assert httpx.get(f"{base}/readyz").json() == {"status": "ready"}
     models = httpx.get(f"{base}/v1/models").json()
     assert models["cards"]["suction"]["effector"] == "suction"
-    assert models["scorers"]["gripper"]["scorer"] == "baseline"
+    assert models["scorers"]["gripper"]["scorer"] == "hybrid"
     post(server, load_request(sample_scene, DetectOptions(end_effectors=["suction"], top_k=1)))
     broken = load_request(sample_scene).model_copy(update={"scene": {"format": "scene/v1"}})
     post(server, broken)

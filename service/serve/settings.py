@@ -44,10 +44,11 @@ class ServerSettings(BaseSettings):
         "baseline, or random (a control for graspd-eval picks, never for a cell)",
     )
     gripper_scorer: ScorerPolicy = Field(
-        "baseline",
-        description="as --suction-scorer; baseline by default: hybrid picked 83.3 / 73.0 % on "
-        "Test 1 / Test 2 against the baseline's 71.3 / 71.0, but under overload (8 clients, one "
-        "worker) some runs answered once more than 100 ms past the deadline (docs/picks.md)",
+        "hybrid",
+        description="as --suction-scorer; hybrid by default: the shipped gripper network times "
+        "the baseline picked 83.3 / 73.0 % on Test 1 / Test 2 against the baseline's 71.3 / "
+        "71.0 (the second within the intervals) and the network's 88.0 / 63.0 "
+        "(docs/picks.md; README, Scorers)",
     )
     num_points: int | None = Field(
         None,
