@@ -445,8 +445,8 @@ def _load_benchmark():
 
 def test_what_start_up_made_is_frozen_out_of_the_collector(tmp_path):
     """While serving, a full collection scans only what requests made: scanning a started
-    server's 180 000 objects took 103 ms with the GIL held, and one such collection in the
-    middle of the overload test below stalled every thread 140-165 ms. Stopping thaws them."""
+    server's 186 000 objects took 114 ms with the GIL held, and one such collection in the
+    middle of the overload test below stalled every thread 142-164 ms. Stopping thaws them."""
     from service.serve.servers import Servers
     from service.serve.settings import ServerSettings
 

@@ -49,9 +49,9 @@ class Servers:
 
         What start-up made (modules, models, the warm-up's objects) lives as long as the
         server, so it is frozen out of Python's cyclic collector (gc.freeze; `stop` thaws it):
-        a full collection then scans only what requests made. Scanning it all took 103 ms for
-        the 180 000 objects of a started server, with the GIL held: every thread stalled, the
-        event loop that answers at a deadline too."""
+        a full collection then scans only what requests made. Scanning it all took 114-116 ms
+        for the 186 000-196 000 objects of a started server (benchmarks/gil_stalls.py), the GIL
+        held: every thread stalled, the event loop that answers at a deadline too."""
         self.grpc.start()
         self._http_thread.start()
         while not self.http.started:

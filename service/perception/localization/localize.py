@@ -56,7 +56,7 @@ Size = tuple[float, float, float]
 _HYPOTHESIS_THREADS = ThreadPoolExecutor(max_workers=2, thread_name_prefix="localize")
 """Hypotheses are refined two at a time: most of numpy's work leaves the GIL, so one request's
 localization uses both cores where it is numpy's (open3d's normals and ICP hold the GIL, up to
-20 ms a call on the bundled and real scenes)."""
+about 30 ms a call on the bundled and real scenes)."""
 
 
 @dataclass(frozen=True)
