@@ -15,9 +15,9 @@ from scipy.spatial import cKDTree
 MAX_NORMAL_GRID_CELLS = 4_000_000
 """Above this many grid cells (large extents), `estimate_normals` coarsens its cells."""
 KNN_WORKERS = -1
-"""Threads of the k-d tree searches (-1: every core). scipy's searches leave Python's GIL;
-open3d's hold it for their whole run (50-130 ms for the outlier filter on the bundled and
-real scenes), which stalled the server's event loop and the other worker's request."""
+"""Threads of the outlier filter's k-d tree search (-1: every core). scipy's search leaves
+Python's GIL; open3d's filter held it for its whole run (50-130 ms on the bundled and real
+scenes), which stalled the server's event loop and the other worker's request."""
 
 
 @dataclass(frozen=True)

@@ -48,7 +48,8 @@ class Servers:
         """Bind both, warm up, become ready; returns once both accept requests.
 
         What start-up made (modules, models, the warm-up's objects) lives as long as the
-        server, so it is frozen out of Python's cyclic collector (gc.freeze; `stop` thaws it):
+        server, so it is frozen out of Python's cyclic collector (gc.freeze; `stop` thaws it,
+        for every server of the process, as a test process starts several):
         a full collection then scans only what requests made. Scanning it all took 114-116 ms
         for the 186 000-196 000 objects of a started server (benchmarks/gil_stalls.py), the GIL
         held: every thread stalled, the event loop that answers at a deadline too."""
