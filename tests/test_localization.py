@@ -117,6 +117,36 @@ def test_a_miscalibrated_view_is_reported(rendered):
     assert any(w.startswith("the views disagree") and "camera_to_world" in w for w in fit.warnings)
 
 
+def test_the_shared_fine_cloud_holds_each_hypothesis_own_voxels(rendered):
+    """Every hypothesis fits to one fine cloud made for all of them: each voxel whose points
+    all lie near one hypothesis's model is the voxel it would have made from its own data
+    alone (only voxels at the edge of its region see the data beyond it)."""
+    from service.perception.localization.localize import FirstPose, fine_cloud
+    from service.perception.localization.refine import near_model
+    from service.perception.pointcloud import voxel_downsample
+
+    r = rendered(4)
+    scene, config = r.scene, LocalizationConfig()
+    cloud = fuse_views(scene.views, 4.0)
+    size = scene.bin_size_m
+    shifted = r.T_world_bin.copy()
+    shifted[:3, 3] += [0.05, -0.03, 0.0]
+    firsts = [FirstPose(T, size, (False, False, False)) for T in (r.T_world_bin, shifted)]
+    shared = fine_cloud(cloud.points, cloud.view_ids, scene.views, firsts, config)
+    assert len(shared.points) == len(shared.normals)
+    for first in firsts:
+        margin = min(config.refine.near_margin_m, config.refine.target_max_height_share * size[2])
+        near = near_model(cloud.points, first.T_world_bin, size, margin, config.model.wall_band_m)
+        keys = np.floor(cloud.points / config.fine_voxel_m).astype(np.int64)
+        _, group = np.unique(keys, axis=0, return_inverse=True)
+        group = group.ravel()
+        whole = np.bincount(group, weights=~near) == 0  # voxels with no point outside `near`
+        own = voxel_downsample(cloud.points[near & whole[group]], config.fine_voxel_m)
+        assert len(own.points) > 500
+        found = {tuple(p) for p in shared.points}
+        assert all(tuple(p) in found for p in own.points)
+
+
 def test_the_rim_search_ring_share_counts_what_a_cell_by_cell_count_does():
     """_ring_share reads box sums as slices of an edge-padded integral image; near the grid's
     edges the boxes are cut off, and the share is still over the whole ring's cell count."""

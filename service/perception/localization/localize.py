@@ -149,23 +149,20 @@ def localize_bin(
     axes = wall_axes(normals, up, search)
     checkpoint("localize")
     openings, larger = _openings(coarse.points, up, axes, size_hint, config)
-
-    hypotheses = [
-        (opening, swap, shift)
+    firsts = [
+        _first_pose(opening, up, size_hint, coarse.points, swap, shift, search)
         for opening in openings
         for swap in _orientations(opening, size_hint, search)
         for shift in _shifts(opening, up, size_hint, swap, search)
     ]
+    checkpoint("localize")
+    fine = fine_cloud(points_world, view_ids, views, firsts, config)
 
-    def fit(hypothesis: tuple[Opening, bool, np.ndarray]) -> Hypothesis:
+    def fit(first: FirstPose) -> Hypothesis:
         checkpoint("localize")
-        opening, swap, shift = hypothesis
-        return _fit_hypothesis(
-            points_world, view_ids, views, opening, up, size_hint, coarse.points, swap, shift,
-            config,
-        )  # fmt: skip
+        return _refine_at(points_world, fine, views, first, config)
 
-    fits = list(_HYPOTHESIS_THREADS.map(fit, hypotheses))
+    fits = list(_HYPOTHESIS_THREADS.map(fit, firsts))
     if prior is not None:
         fits = [f for f in fits if within_window(f.T_world_bin, prior, f.size)]
         if not fits:
@@ -193,6 +190,61 @@ def localize_bin(
     return answer(best, doubts, views, config)
 
 
+class FirstPose(NamedTuple):
+    """A hypothesis before refinement: a first pose of the bin, its size, and which of its
+    sides were measured from the data (length, width, height)."""
+
+    T_world_bin: np.ndarray
+    size: Size
+    measured: tuple[bool, bool, bool]
+
+
+@dataclass(frozen=True)
+class FineCloud:
+    """The cloud ICP fits to: the scene at `fine_voxel_m` around the rims of every first pose,
+    with normals facing the camera that saw each voxel, made once and shared by them all (each
+    hypothesis voxelizing its own data took as long as its ICP)."""
+
+    points: np.ndarray
+    """(M, 3) world frame, metres."""
+    normals: np.ndarray
+    """(M, 3) unit."""
+
+
+def fine_cloud(
+    points_world: np.ndarray,
+    view_ids: np.ndarray,
+    views: list[View],
+    firsts: list[FirstPose],
+    config: LocalizationConfig,
+) -> FineCloud:
+    """The points near any first pose's model (`near_model`), voxelized at `fine_voxel_m`, with
+    normals: a voxel all of whose points are near a hypothesis is the one it voxelized alone
+    before; voxels and normals at the edge of its region now use the data beyond it too."""
+
+    def near(first: FirstPose) -> np.ndarray:
+        T_world_bin, size, _ = first
+        margin = _near_margin(first, config)
+        return near_model(points_world, T_world_bin, size, margin, config.model.wall_band_m)
+
+    inside = np.logical_or.reduce(list(_HYPOTHESIS_THREADS.map(near, firsts)))
+    fine = voxel_downsample(points_world[inside], config.fine_voxel_m, view_ids=view_ids[inside])
+    centres = np.array([v.T_world_camera[:3, 3] for v in views])
+    refine = config.refine
+    normals = nearby_normals(
+        fine.points, refine.normal_radius_m, refine.normal_neighbors, centres[fine.view_ids]
+    )
+    return FineCloud(fine.points, normals)
+
+
+def _near_margin(first: FirstPose, config: LocalizationConfig) -> float:
+    """How far from the model the data a hypothesis fits to may lie: wider where a side is
+    measured, never more than a share of the bin's height."""
+    refine = config.refine
+    margin = refine.near_margin_measured_m if any(first.measured) else refine.near_margin_m
+    return min(margin, refine.target_max_height_share * first.size[2])
+
+
 def tray_config(config: LocalizationConfig) -> LocalizationConfig:
     """A tray's localization: a bin's, always levelled on its floor whatever its height (a
     tray's floor is the support the parts lie on, and its walls are short)."""
@@ -211,16 +263,9 @@ def _near_prior(
     """The fit refined from a cell profile's pose, when it is sure and within the window;
     None sends the caller to the full search (the bin moved too far for ICP to follow, or
     something covers it)."""
-    fit = _refine_at(
-        points_world,
-        view_ids,
-        views,
-        prior.T_world_bin,
-        size,
-        (False, False, False),
-        config,
-        config.prior_passes,
-    )
+    first = FirstPose(prior.T_world_bin, size, (False, False, False))
+    fine = fine_cloud(points_world, view_ids, views, [first], config)
+    fit = _refine_at(points_world, fine, views, first, config, config.prior_passes)
     if fit.confidence < config.suspect_confidence or fit.doubts:
         return None
     if not within_window(fit.T_world_bin, prior, size):
@@ -411,37 +456,29 @@ def _same_opening(o: Opening, p: Opening, up: np.ndarray, config: RimSearchConfi
     )
 
 
-def _fit_hypothesis(
-    points_world: np.ndarray,
-    view_ids: np.ndarray,
-    views: list[View],
+def _first_pose(
     opening: Opening,
     up: np.ndarray,
     size_hint: SizeHint,
     coarse_points: np.ndarray,
     swap: bool,
     shift: np.ndarray,
-    config: LocalizationConfig,
-) -> Hypothesis:
-    """Refine one hypothesis of the bin on the opening (its orientation, a shift of its
-    centre)."""
+    config: RimSearchConfig,
+) -> FirstPose:
+    """One hypothesis of the bin on the opening (its orientation, a shift of its centre)."""
     a = opening.a
-    x_axis, y_axis, size, measured = _bin_axes(
-        opening, up, size_hint, coarse_points, swap, config.search
-    )
+    x_axis, y_axis, size, measured = _bin_axes(opening, up, size_hint, coarse_points, swap, config)
     centre = opening.centre_ab[0] * a + opening.centre_ab[1] * np.cross(up, a) + shift
     origin = centre + (opening.rim_height - size[2]) * up
     T_world_bin = make_transform(np.stack([x_axis, y_axis, up], axis=1), origin)
-    return _refine_at(points_world, view_ids, views, T_world_bin, size, measured, config)
+    return FirstPose(T_world_bin, size, measured)
 
 
 def _refine_at(
     points_world: np.ndarray,
-    view_ids: np.ndarray,
+    shared: FineCloud,
     views: list[View],
-    T_world_bin: np.ndarray,
-    size: Size,
-    measured: tuple[bool, bool, bool],
+    first: FirstPose,
     config: LocalizationConfig,
     passes: int = 1,
 ) -> Hypothesis:
@@ -452,32 +489,30 @@ def _refine_at(
     position there is judged too (ICP's move along it is a guess: the rim's flat top lets it
     slide, or its edges pull it right), and the better kept."""
     refine = config.refine
-    centres = np.array([v.T_world_camera[:3, 3] for v in views])
-    margin = refine.near_margin_measured_m if any(measured) else refine.near_margin_m
-    margin = min(margin, refine.target_max_height_share * size[2])
-    near = near_model(points_world, T_world_bin, size, margin, config.model.wall_band_m)
-    fine = voxel_downsample(points_world[near], config.fine_voxel_m, view_ids=view_ids[near])
-    fine_normals = nearby_normals(
-        fine.points, refine.normal_radius_m, refine.normal_neighbors, centres[fine.view_ids]
+    T_world_bin, size, measured = first
+    near = near_model(
+        shared.points, T_world_bin, size, _near_margin(first, config), config.model.wall_band_m
     )
+    fine = shared.points[near]
+    fine_normals = shared.normals[near]
     T_first = T_world_bin
     for k in range(passes):
-        slope = wall_slope(fine.points, fine_normals, T_world_bin, size, config)
-        target = icp_target(fine.points, fine_normals, T_world_bin, size, config, slope)
+        slope = wall_slope(fine, fine_normals, T_world_bin, size, config)
+        target = icp_target(fine, fine_normals, T_world_bin, size, config, slope)
         if k == 0:
             held = held_axes(fine_normals[target], T_world_bin, config)
         distances = refine.icp_distances_m[1 if k else 0 :]
-        T_world_bin = icp(T_world_bin, size, fine.points[target], config, slope, distances)
+        T_world_bin = icp(T_world_bin, size, fine[target], config, slope, distances)
     if size[2] <= refine.level_below_height_m:
         floor_data = points_world[:: refine.level_stride]
         T_world_bin = level_on_floor(T_world_bin, size, floor_data, config)
     warnings: list[str] = []
     if any(measured[:2]):
         T_world_bin, size, warnings = measure_walls(
-            T_world_bin, size, measured, fine.points, fine_normals, config
+            T_world_bin, size, measured, fine, fine_normals, config
         )
-        target = icp_target(fine.points, fine_normals, T_world_bin, size, config, slope)
-        T_world_bin = icp(T_world_bin, size, fine.points[target], config, slope)
+        target = icp_target(fine, fine_normals, T_world_bin, size, config, slope)
+        T_world_bin = icp(T_world_bin, size, fine[target], config, slope)
     poses = [T_world_bin]
     if held.any() and not any(measured[:2]):
         poses.append(hold(T_world_bin, T_first, held))
