@@ -129,9 +129,9 @@ def test_the_shared_fine_cloud_holds_each_hypothesis_own_voxels(rendered):
     scene, config = r.scene, LocalizationConfig()
     cloud = fuse_views(scene.views, 4.0)
     size = scene.bin_size_m
-    shifted = r.T_world_bin.copy()
-    shifted[:3, 3] += [0.05, -0.03, 0.0]
-    firsts = [FirstPose(T, size, (False, False, False)) for T in (r.T_world_bin, shifted)]
+    lower = r.T_world_bin.copy()  # its band reaches down the inner walls, the true pose's not
+    lower[:3, 3] -= 0.08 * r.T_world_bin[:3, 2]
+    firsts = [FirstPose(T, size, (False, False, False)) for T in (r.T_world_bin, lower)]
     shared = fine_cloud(cloud.points, cloud.view_ids, scene.views, firsts, config)
     assert len(shared.points) == len(shared.normals)
     for first in firsts:
