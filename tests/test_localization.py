@@ -121,7 +121,7 @@ def test_the_shared_fine_cloud_holds_each_hypothesis_own_voxels(rendered):
     """Every hypothesis fits to one fine cloud made for all of them: each voxel whose points
     all lie near one hypothesis's model is the voxel it would have made from its own data
     alone (only voxels at the edge of its region see the data beyond it)."""
-    from service.perception.localization.localize import FirstPose, fine_cloud
+    from service.perception.localization.localize import FirstPose, _near_margin, fine_cloud
     from service.perception.localization.refine import near_model
     from service.perception.pointcloud import voxel_downsample
 
@@ -134,16 +134,15 @@ def test_the_shared_fine_cloud_holds_each_hypothesis_own_voxels(rendered):
     firsts = [FirstPose(T, size, (False, False, False)) for T in (r.T_world_bin, lower)]
     shared = fine_cloud(cloud.points, cloud.view_ids, scene.views, firsts, config)
     assert len(shared.points) == len(shared.normals)
+    found = {tuple(p) for p in shared.points}
+    keys = np.floor(cloud.points / config.fine_voxel_m).astype(np.int64)
+    group = np.unique(keys, axis=0, return_inverse=True)[1].ravel()
     for first in firsts:
-        margin = min(config.refine.near_margin_m, config.refine.target_max_height_share * size[2])
-        near = near_model(cloud.points, first.T_world_bin, size, margin, config.model.wall_band_m)
-        keys = np.floor(cloud.points / config.fine_voxel_m).astype(np.int64)
-        _, group = np.unique(keys, axis=0, return_inverse=True)
-        group = group.ravel()
+        margin, band = _near_margin(first, config), config.model.wall_band_m
+        near = near_model(cloud.points, first.T_world_bin, size, margin, band)
         whole = np.bincount(group, weights=~near) == 0  # voxels with no point outside `near`
         own = voxel_downsample(cloud.points[near & whole[group]], config.fine_voxel_m)
         assert len(own.points) > 500
-        found = {tuple(p) for p in shared.points}
         assert all(tuple(p) in found for p in own.points)
 
 

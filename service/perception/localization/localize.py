@@ -201,9 +201,9 @@ class FirstPose(NamedTuple):
 
 @dataclass(frozen=True)
 class FineCloud:
-    """The cloud ICP fits to: the scene at `fine_voxel_m` around the rims of every first pose,
-    with normals facing the camera that saw each voxel, made once and shared by them all (each
-    hypothesis voxelizing its own data took as long as its ICP)."""
+    """The cloud ICP fits to: the scene at `fine_voxel_m` near the rims and upper walls of every
+    first pose, with normals facing the camera that saw each voxel, made once and shared by them
+    all (each hypothesis voxelizing its own data took as long as its ICP)."""
 
     points: np.ndarray
     """(M, 3) world frame, metres."""
