@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from service.api.schemas import AvoidRegion, Vector3
 from service.core.config import (
     GRIPPER_TIP_CLEARANCE_M,
     PILE_TOP_WEIGHT_ON_FLOOR,
@@ -12,7 +13,14 @@ from service.core.config import (
     SuctionCup,
     TwoFingerGripper,
 )
-from service.core.geometry import quaternion_xyzw, rotation_from_quaternion
+from service.core.geometry import (
+    make_transform,
+    outside_balls,
+    quaternion_xyzw,
+    rotation_from_quaternion,
+    rotation_z,
+)
+from service.grasping.detector import avoided_in_bin
 from service.grasping.grasp_geometry import (
     cup_patches,
     gripper_clear_of_walls,
@@ -188,6 +196,28 @@ def test_tools_that_would_hit_the_walls_are_dropped():
     theta = np.array([0.0, np.pi / 2])  # along y: a finger beyond the +y wall; along x: fine
     width = np.array([0.04, 0.04])
     assert gripper_clear_of_walls(centre, theta, width, BIN, gripper).tolist() == [False, True]
+
+
+def test_outside_balls_counts_the_surface_as_inside():
+    points = np.array([[0, 0, 0], [0.03, 0, 0], [0.0300001, 0, 0], [0, 0.2, 0]])
+    centres, radii = np.array([[0, 0, 0], [0, 0.25, 0]]), np.array([0.03, 0.01])
+    assert outside_balls(points, centres, radii).tolist() == [False, False, True, True]
+    assert outside_balls(points, np.zeros((0, 3)), np.zeros(0)).all()
+
+
+def test_avoid_regions_apply_to_their_end_effectors_in_the_bin_frame():
+    T_world_bin = make_transform(rotation_z(np.pi / 2), np.array([1.0, 2.0, 0.5]))
+    regions = [
+        AvoidRegion(position_world=Vector3(x=1.0, y=2.1, z=0.5), end_effectors=["suction"]),
+        AvoidRegion(position_world=Vector3(x=1.0, y=2.0, z=0.6), radius_m=0.01),
+    ]
+    suction = avoided_in_bin(regions, "suction", T_world_bin)
+    np.testing.assert_allclose(suction.centres_bin, [[0.1, 0, 0], [0, 0, 0.1]], atol=1e-12)
+    np.testing.assert_allclose(suction.radii_m, [0.03, 0.01])  # the default, then the one given
+    gripper = avoided_in_bin(regions, "gripper", T_world_bin)
+    np.testing.assert_allclose(gripper.centres_bin, [[0, 0, 0.1]], atol=1e-12)
+    assert gripper.outside(np.array([[0, 0, 0.105], [0.1, 0, 0]])).tolist() == [False, True]
+    assert avoided_in_bin([], "gripper", T_world_bin).outside(np.zeros((2, 3))) is None
 
 
 def test_spread_out_keeps_the_best_of_each_neighbourhood():

@@ -220,6 +220,11 @@ def test_graspd_eval_clear_runs_a_small_bin_until_empty_or_five_failures(server,
     assert attempts[0]["left"] == 3
     for i in range(1, len(attempts)):
         assert attempts[i]["left"] == attempts[i - 1]["left"] - attempts[i - 1]["success"]
+    # each request carries the grasps that failed since the last pick as avoid regions
+    failed_since = 0
+    for a in attempts:
+        assert a["avoided"] == failed_since
+        failed_since = 0 if a["success"] else failed_since + ("score" in a)
     if run["cleared"] < 3:
         assert [a["success"] for a in attempts[-MAX_FAILURES_IN_A_ROW:]] == [False] * 5
     summary = entry["summary"]

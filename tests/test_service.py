@@ -205,6 +205,42 @@ def test_options_bin_pose_skips_localization(server, realdata):
     assert "localize" in given.timings_ms and given.timings_ms["localize"] < 5
 
 
+def test_avoid_regions_drop_the_grasps_inside_them_over_both_interfaces(server, sample_scene):
+    """A failed pick's position sent back: that end effector's grasps leave it, the other's do
+    not move, gRPC and HTTP agree, and a region over the whole bin leaves a warning, not a
+    silent empty answer."""
+    client = GraspdClient(http_url(server))
+    first = client.detect(sample_scene, DetectOptions(top_k=3, frames=["world", "bin"]))
+    failed = next(g for g in first.grasps if g.end_effector == "suction").poses.world.position
+    avoid = [{"position_world": failed.model_dump(), "end_effectors": ["suction"]}]
+    request = load_request(
+        sample_scene, DetectOptions(top_k=3, frames=["world", "bin"], avoid=avoid)
+    )
+    again = client.detect(request)
+    check_grasps(again, {"suction", "gripper"})
+    at = np.array([failed.x, failed.y, failed.z])
+    for g in again.grasps:
+        distance = np.linalg.norm(pose_matrix(g.poses.world)[:3, 3] - at)
+        if g.end_effector == "suction":
+            assert distance > 0.03
+    grippers = [g.model_dump(exclude={"rank"}) for g in first.grasps if g.end_effector == "gripper"]
+    assert grippers == [
+        g.model_dump(exclude={"rank"}) for g in again.grasps if g.end_effector == "gripper"
+    ]
+    with GraspdClient(grpc_url(server)) as grpc_client:
+        over_grpc = grpc_client.detect(request)
+    strip = {"request_id", "timings_ms"}
+    assert over_grpc.model_dump(exclude=strip) == again.model_dump(exclude=strip)
+
+    centre = pose_matrix(first.bin.pose_world)[:3, 3]
+    everywhere = [
+        {"position_world": dict(zip("xyz", centre.tolist(), strict=True)), "radius_m": 0.5}
+    ]
+    none = client.detect(sample_scene, DetectOptions(end_effectors=["gripper"], avoid=everywhere))
+    assert not none.grasps
+    assert any("options.avoid" in w and "gripper" in w for w in none.warnings), none.warnings
+
+
 # --- streaming and concurrency -----------------------------------------------------------------
 
 
@@ -540,6 +576,18 @@ def test_bad_scene_is_refused_clearly(server, sample_scene, case):
         (b'{"scene": {}, "options": {"end_effectors": ["vacuum"]}}', "end_effectors"),
         (b'{"scene": {}, "extra": 1}', "extra"),
         (b"[]", "request body"),
+        (
+            b'{"scene": {}, "options": {"avoid": [{"position_world": {"x": 0, "y": 0, "z": 0}, '
+            b'"radius_m": 0}]}}',
+            "options.avoid[0].radius_m",
+        ),
+        (b'{"scene": {}, "options": {"avoid": [{"radius_m": 0.1}]}}', "position_world"),
+        (
+            b'{"scene": {}, "options": {"avoid": ['
+            + b",".join([b'{"position_world": {"x": 0, "y": 0, "z": 0}}'] * 65)
+            + b"]}}",
+            "options.avoid",
+        ),
     ],
 )
 def test_malformed_json_is_422(server, body, words):

@@ -31,6 +31,13 @@ DEFAULT_TOP_K = 5
 DEFAULT_MIN_DISTANCE_M = 0.02
 """Least distance between two returned grasps of one end effector when a request does not say:
 a cup's diameter, so the robot gets distinct picks rather than one spot five times."""
+DEFAULT_AVOID_RADIUS_M = 0.03
+"""Radius of an avoid region when a request does not say: about the size of a small part, since
+a pick that failed at a point (a pinned part, a face that does not seal) mostly fails beside it
+too."""
+MAX_AVOID_REGIONS = 64
+"""Avoid regions one request may carry: a bin's worth of failed attempts, and a bound on the
+work they add."""
 
 EndEffector = Literal["suction", "gripper"]
 Frame = Literal["bin", "camera", "world"]
@@ -87,6 +94,25 @@ class BinSize(_Message):
     height_m: float | None = Field(default=None, gt=0, le=5, allow_inf_nan=False)
 
 
+class AvoidRegion(_Message):
+    """A ball in the world frame where no grasp is returned: typically around the world
+    position of a grasp that just failed, sent back with the next request so that a stateless
+    service does not propose the same spot again."""
+
+    position_world: Vector3 = Field(description="centre, world frame (a grasp's poses.world)")
+    radius_m: float | None = Field(
+        default=None,
+        gt=0,
+        le=0.5,
+        allow_inf_nan=False,
+        description="grasps whose position lies this close are dropped "
+        f"({DEFAULT_AVOID_RADIUS_M} m)",
+    )
+    end_effectors: list[EndEffector] = Field(
+        default_factory=list, max_length=2, description="whose grasps it drops; empty: both"
+    )
+
+
 class DetectOptions(_Message):
     """What to detect and what to return."""
 
@@ -116,6 +142,11 @@ class DetectOptions(_Message):
     )
     camera_view: int | None = Field(
         default=None, ge=0, le=15, description="view whose camera frame the camera poses use (0)"
+    )
+    avoid: list[AvoidRegion] = Field(
+        default_factory=list,
+        max_length=MAX_AVOID_REGIONS,
+        description="places not to grasp, e.g. where the last attempts failed",
     )
 
 

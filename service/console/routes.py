@@ -50,7 +50,17 @@ RECENT_REQUESTS = 50
 """Requests listed on a cell's page."""
 UPLOAD_FILES = 40
 """Most files a commissioning upload may have (scene.json and 16 views' two images)."""
-DROP_TESTS = ("examined", "walls", "seal", "reach", "depth", "friction", "workspace", "spacing")
+DROP_TESTS = (
+    "examined",
+    "walls",
+    "seal",
+    "reach",
+    "depth",
+    "friction",
+    "workspace",
+    "avoid",
+    "spacing",
+)
 """The columns of a request's dropped-candidates table: candidates examined, then DropCounts'
 tests in their order."""
 PLOTLY_JS = resources.files("plotly") / "package_data" / "plotly.min.js"

@@ -80,6 +80,15 @@ def in_box(points: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     return index
 
 
+def outside_balls(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(N,) bool: True where a point (N, 3) lies outside every ball (centres (A, 3), radii
+    (A,), one frame, metres); a point on a ball's surface is inside."""
+    if len(centres) == 0:
+        return np.ones(len(points), dtype=bool)
+    squared = ((points[:, None, :] - centres[None, :, :]) ** 2).sum(axis=-1)
+    return (squared > radii[None, :] ** 2).all(axis=1)
+
+
 def invert(T_a_b: np.ndarray) -> np.ndarray:
     """T_a_b -> T_b_a for a rigid transform."""
     R, t = T_a_b[:3, :3], T_a_b[:3, 3]

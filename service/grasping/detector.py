@@ -24,10 +24,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from service.api.schemas import (
+    DEFAULT_AVOID_RADIUS_M,
     DEFAULT_MIN_DISTANCE_M,
     DEFAULT_TOP_K,
     END_EFFECTORS,
     FRAMES,
+    AvoidRegion,
     BinInfo,
     DetectRequest,
     DetectResponse,
@@ -52,8 +54,10 @@ from service.core.errors import RequestError, SceneError
 from service.core.geometry import (
     invert,
     make_transform,
+    outside_balls,
     quaternion_xyzw,
     rotation_from_quaternion,
+    transform_points,
 )
 from service.core.scene import (
     SCENE_FILE,
@@ -146,6 +150,33 @@ class DropCounts:
         """Candidates examined, dropped per test, and `spacing`: clear of every test but too
         near a better grasp (min_distance_m), or past top_k."""
         return {"examined": self.examined, **self.by_test, "spacing": clear - kept}
+
+
+@dataclass(frozen=True)
+class Avoided:
+    """A request's avoid regions for one end effector, in the bin frame."""
+
+    centres_bin: np.ndarray
+    """(A, 3) metres."""
+    radii_m: np.ndarray
+    """(A,) metres."""
+
+    def outside(self, positions_bin: np.ndarray) -> np.ndarray | None:
+        """(B,) bool: grasp positions clear of every region; None (no test) without regions."""
+        if len(self.radii_m) == 0:
+            return None
+        return outside_balls(positions_bin, self.centres_bin, self.radii_m)
+
+
+def avoided_in_bin(regions: list[AvoidRegion], effector: str, T_world_bin: np.ndarray) -> Avoided:
+    """The regions that apply to `effector` (those naming it, or naming none), in the bin
+    frame."""
+    mine = [r for r in regions if not r.end_effectors or effector in r.end_effectors]
+    centres_world = np.array(
+        [[r.position_world.x, r.position_world.y, r.position_world.z] for r in mine]
+    ).reshape(-1, 3)
+    radii = np.array([DEFAULT_AVOID_RADIUS_M if r.radius_m is None else r.radius_m for r in mine])
+    return Avoided(transform_points(invert(T_world_bin), centres_world), radii)
 
 
 Scored = tuple[list[GraspPose], np.ndarray, dict[str, int]]
@@ -275,7 +306,10 @@ class Detector:
             t = time.perf_counter()
             tool = effectors.suction if effector == "suction" else effectors.gripper
             measure = self._suction if effector == "suction" else self._gripper
-            scored = measure(result, tool, workspace, top_k, spacing, checkpoint, side_by_side)
+            avoid = avoided_in_bin(options.avoid, effector, result.T_world_bin)
+            scored = measure(
+                result, tool, workspace, avoid, top_k, spacing, checkpoint, side_by_side
+            )
             return scored, _ms(t)
 
         first, *others = dict.fromkeys(wanted)
@@ -311,7 +345,11 @@ class Detector:
         warnings = list(result.warnings)
         for effector in dict.fromkeys(wanted):
             if not any(g.end_effector == effector for g in candidates):
-                warnings.append(f"no {effector} grasp found that clears the walls and would hold")
+                avoided = dropped.get(effector, {}).get("avoid", 0)
+                beyond = f" ({avoided} candidates lay in options.avoid)" if avoided else ""
+                warnings.append(
+                    f"no {effector} grasp found that clears the walls and would hold{beyond}"
+                )
             if effector in self.random:
                 warnings.append(
                     f"{effector} scorer random: an evaluation control, not grasp detection"
@@ -362,6 +400,7 @@ class Detector:
         result: PreprocessResult,
         cup: SuctionCup,
         workspace: Workspace | None,
+        avoid: Avoided,
         top_k: int,
         spacing: float,
         checkpoint: Checkpoint,
@@ -397,6 +436,7 @@ class Detector:
                 seal=(patch.rms_m <= cup.seal_tolerance_m) & (patch.lip_m <= cup.seal_tolerance_m),
                 reach=-R[:, 2, 2] >= np.cos(cup.max_tilt_rad),  # within the arm's reach
                 workspace=None if workspace is None else workspace.contains(contact[batch]),
+                avoid=avoid.outside(contact[batch]),
             )
             rotations.append(R)
             clear = np.concatenate([clear, ok])
@@ -417,6 +457,7 @@ class Detector:
         result: PreprocessResult,
         gripper: TwoFingerGripper,
         workspace: Workspace | None,
+        avoid: Avoided,
         top_k: int,
         spacing: float,
         checkpoint: Checkpoint,
@@ -455,6 +496,7 @@ class Detector:
                 depth=opening.depth_m >= gripper.min_depth_m,
                 friction=opening.holds(gripper.friction),  # no finger slides off its face
                 workspace=None if workspace is None else workspace.contains(contact[batch]),
+                avoid=avoid.outside(opening.centre_bin),
             )
             centre = np.concatenate([centre, opening.centre_bin])
             width = np.concatenate([width, opening.width_m])

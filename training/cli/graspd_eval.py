@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import get_args
 
-from service.api.schemas import END_EFFECTORS
+from service.api.schemas import DEFAULT_AVOID_RADIUS_M, END_EFFECTORS
 from service.core.config import DEFAULT_NUM_POINTS
 from service.core.errors import EXIT_REFUSED, GraspdError
 from training.cli.workers import add_workers_option
@@ -273,7 +273,9 @@ def _clear_parser(sub: argparse._SubParsersAction) -> None:
         description="Generate bins of parts, send each rendered bin to a running graspd server, "
         "execute its top-1 grasp in the simulator (the pick judge, then a 10 cm lift in "
         "MuJoCo), remove the part on success and let the rest settle, render again and repeat "
-        "until the bin is empty or five attempts in a row fail. Writes OUT/clearing.json and "
+        "until the bin is empty or five attempts in a row fail; the grasps that failed since "
+        "the last pick go back to the server as avoid regions, as a cell should send them. "
+        "Writes OUT/clearing.json and "
         "OUT/clearing.md: parts cleared, attempts per part, failures by cause.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
@@ -291,6 +293,18 @@ def _clear_parser(sub: argparse._SubParsersAction) -> None:
         "0.23; a low H makes a tray or a flat board with a rim)",
     )
     p.add_argument("--seed", type=int, default=0, help="base seed of the bins")
+    p.add_argument(
+        "--avoid-failed",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="send the grasps that failed since the last pick as avoid regions",
+    )
+    p.add_argument(
+        "--avoid-radius",
+        type=float,
+        metavar="M",
+        help=f"their radius in metres (default: the service's, {DEFAULT_AVOID_RADIUS_M})",
+    )
     p.add_argument("--out", type=Path, default=Path("eval-clear"), help="report folder")
     p.set_defaults(run=_run_clear)
 
@@ -299,7 +313,9 @@ def _run_clear(args: argparse.Namespace) -> int:
     from training.data.generate import GeneratorConfig
     from training.eval.clearing import ClearingConfig, run_clearing, write_clearing_report
 
-    config = ClearingConfig(args.bins, tuple(args.parts_per_bin), args.seed)
+    config = ClearingConfig(
+        args.bins, tuple(args.parts_per_bin), args.seed, args.avoid_failed, args.avoid_radius
+    )
     generator = GeneratorConfig(**({"bin_size_m": tuple(args.bin_size)} if args.bin_size else {}))
     report = run_clearing(args.url, args.parts, args.effector, config, generator)
     print(write_clearing_report(report, args.out))

@@ -2,7 +2,9 @@
 rendered and sent to the server; its top-1 grasp is judged (training.eval.pick_judge) and, on
 success, that part leaves the bin and the rest settle in MuJoCo; then the bin is rendered
 afresh (new sensor noise) and asked again — until it is empty or five attempts in a row
-fail. A failed attempt leaves the parts where they were."""
+fail. A failed attempt leaves the parts where they were; as a cell should, the loop sends the
+positions of the grasps that failed since the last pick back as the request's avoid regions
+(`ClearingConfig.avoid_failed`), so that the service does not propose the same spot again."""
 
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.api.schemas import DetectOptions
+from service.api.schemas import AvoidRegion, DetectOptions
 from service.client import ClientError, GraspdClient, load_request
 from service.core.scene import Scene, write_scene
 from service.grasping.detector import pose_matrix
@@ -43,6 +45,11 @@ class ClearingConfig:
     bins: int = 20
     parts_per_bin: tuple[int, int] = (5, 15)
     seed: int = 0
+    avoid_failed: bool = True
+    """Send the grasps that failed since the last pick as avoid regions (False: the issue's
+    first rule, every request as if it were the first)."""
+    avoid_radius_m: float | None = None
+    """Their radius; None: the service's default."""
 
 
 def bin_seed(base_seed: int, parts: str, index: int) -> int:
@@ -55,11 +62,11 @@ def bin_seed(base_seed: int, parts: str, index: int) -> int:
     )
 
 
-def _ask(client: GraspdClient, scene: Scene, effector: str, folder: Path):
-    """The server's best grasp of `effector` for the rendered scene, or why there is none: a
-    cause of the pick judge's and the server's error or warnings."""
+def _ask(client: GraspdClient, scene: Scene, effector: str, avoid: list[AvoidRegion], folder: Path):
+    """The server's best grasp of `effector` for the rendered scene outside `avoid`, or why
+    there is none: a cause of the pick judge's and the server's error or warnings."""
     write_scene(folder, scene)
-    options = DetectOptions(end_effectors=[effector], top_k=1, frames=["world"])
+    options = DetectOptions(end_effectors=[effector], top_k=1, frames=["world"], avoid=avoid)
     try:
         response = client.detect(load_request(folder, options))
     except ClientError as exc:
@@ -83,16 +90,24 @@ def clear_bin(
     remaining, settled = list(drawn.parts), drawn.settled
     attempts: list[dict] = []
     failures_in_a_row = 0
+    failed_here: list[AvoidRegion] = []  # grasps that failed since the last pick
     with tempfile.TemporaryDirectory(prefix="graspd-clear-") as tmp:
         while remaining and failures_in_a_row < MAX_FAILURES_IN_A_ROW:
             view, *_ = render_settled(
                 remaining, settled, drawn.T_world_bin, drawn.T_world_camera, generator, rng
             )
             scene = Scene(views=[view], bin_size_m=generator.bin_size_m)
-            grasp, why, detail = _ask(client, scene, effector, Path(tmp))
+            avoid = failed_here if config.avoid_failed else []
+            grasp, why, detail = _ask(client, scene, effector, avoid, Path(tmp))
             if grasp is None:
                 attempts.append(
-                    {"success": False, "cause": why, "detail": detail, "left": len(remaining)}
+                    {
+                        "success": False,
+                        "cause": why,
+                        "detail": detail,
+                        "left": len(remaining),
+                        "avoided": len(avoid),
+                    }
                 )
                 failures_in_a_row += 1
                 continue
@@ -119,12 +134,21 @@ def clear_bin(
                     "detail": verdict.detail,
                     "score": grasp.score,
                     "left": len(remaining),
+                    "avoided": len(avoid),
                 }
             )
             if not verdict.success:
                 failures_in_a_row += 1
+                failed_here.append(
+                    AvoidRegion(
+                        position_world=grasp.poses.world.position,
+                        radius_m=config.avoid_radius_m,
+                        end_effectors=[effector],
+                    )
+                )
                 continue
             failures_in_a_row = 0
+            failed_here = []  # the bin has changed
             keep = [i for i in range(len(remaining)) if i != verdict.part]
             remaining = [remaining[i] for i in keep]
             if remaining:
@@ -198,7 +222,18 @@ def markdown(report: dict) -> str:
         f"Server {report['url']}; {c['bins']} bins of {report['bin_size_m']} m per part set, "
         f"{c['parts_per_bin'][0]}-{c['parts_per_bin'][1]} parts each (seed {c['seed']}); top-1 "
         "grasp executed until "
-        f"the bin is empty or {MAX_FAILURES_IN_A_ROW} attempts in a row fail.",
+        f"the bin is empty or {MAX_FAILURES_IN_A_ROW} attempts in a row fail; "
+        + (
+            "the grasps that failed since the last pick sent back as avoid regions (radius "
+            + (
+                "the service's default"
+                if c["avoid_radius_m"] is None
+                else f"{c['avoid_radius_m']} m"
+            )
+            + ")."
+            if c["avoid_failed"]
+            else "no avoid regions sent (each request as if it were the first)."
+        ),
         "",
         "| end effector | parts | bins | parts cleared | attempts per cleared part | bins "
         "emptied | failures by cause |",

@@ -29,7 +29,7 @@ class DetectRequest(_message.Message):
     def __init__(self, request_id: _Optional[str] = ..., scene: _Optional[_Union[_struct_pb2.Struct, _Mapping]] = ..., images: _Optional[_Mapping[str, bytes]] = ..., options: _Optional[_Union[DetectOptions, _Mapping]] = ..., cell: _Optional[str] = ...) -> None: ...
 
 class DetectOptions(_message.Message):
-    __slots__ = ("end_effectors", "top_k", "min_distance_m", "frames", "bin_size", "bin_pose", "picture", "camera_view")
+    __slots__ = ("end_effectors", "top_k", "min_distance_m", "frames", "bin_size", "bin_pose", "picture", "camera_view", "avoid")
     END_EFFECTORS_FIELD_NUMBER: _ClassVar[int]
     TOP_K_FIELD_NUMBER: _ClassVar[int]
     MIN_DISTANCE_M_FIELD_NUMBER: _ClassVar[int]
@@ -38,6 +38,7 @@ class DetectOptions(_message.Message):
     BIN_POSE_FIELD_NUMBER: _ClassVar[int]
     PICTURE_FIELD_NUMBER: _ClassVar[int]
     CAMERA_VIEW_FIELD_NUMBER: _ClassVar[int]
+    AVOID_FIELD_NUMBER: _ClassVar[int]
     end_effectors: _containers.RepeatedScalarFieldContainer[str]
     top_k: int
     min_distance_m: float
@@ -46,7 +47,18 @@ class DetectOptions(_message.Message):
     bin_pose: Pose
     picture: bool
     camera_view: int
-    def __init__(self, end_effectors: _Optional[_Iterable[str]] = ..., top_k: _Optional[int] = ..., min_distance_m: _Optional[float] = ..., frames: _Optional[_Iterable[str]] = ..., bin_size: _Optional[_Union[BinSize, _Mapping]] = ..., bin_pose: _Optional[_Union[Pose, _Mapping]] = ..., picture: _Optional[bool] = ..., camera_view: _Optional[int] = ...) -> None: ...
+    avoid: _containers.RepeatedCompositeFieldContainer[AvoidRegion]
+    def __init__(self, end_effectors: _Optional[_Iterable[str]] = ..., top_k: _Optional[int] = ..., min_distance_m: _Optional[float] = ..., frames: _Optional[_Iterable[str]] = ..., bin_size: _Optional[_Union[BinSize, _Mapping]] = ..., bin_pose: _Optional[_Union[Pose, _Mapping]] = ..., picture: _Optional[bool] = ..., camera_view: _Optional[int] = ..., avoid: _Optional[_Iterable[_Union[AvoidRegion, _Mapping]]] = ...) -> None: ...
+
+class AvoidRegion(_message.Message):
+    __slots__ = ("position_world", "radius_m", "end_effectors")
+    POSITION_WORLD_FIELD_NUMBER: _ClassVar[int]
+    RADIUS_M_FIELD_NUMBER: _ClassVar[int]
+    END_EFFECTORS_FIELD_NUMBER: _ClassVar[int]
+    position_world: Vector3
+    radius_m: float
+    end_effectors: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, position_world: _Optional[_Union[Vector3, _Mapping]] = ..., radius_m: _Optional[float] = ..., end_effectors: _Optional[_Iterable[str]] = ...) -> None: ...
 
 class BinSize(_message.Message):
     __slots__ = ("length_m", "width_m", "height_m")
