@@ -209,8 +209,13 @@ def test_graspd_eval_clear_runs_a_small_bin_until_empty_or_five_failures(server,
 
     out = tmp_path / "clear"
     argv = ["clear", "--url", f"http://127.0.0.1:{server.http_port}", "--bins", "1"]
-    assert main([*argv, "--parts", "known", "--parts-per-bin", "3", "3", "--out", str(out)]) == 0
+    argv += ["--parts", "known", "--parts-per-bin", "3", "3", "--effector", "suction", "both"]
+    assert main([*argv, "--out", str(out)]) == 0
     report = json.loads((out / "clearing.json").read_text())
+    both = report["results"]["both"]["known"]
+    for a in both["bins"][0]["attempts"]:  # the answer's top-1 over both, judged as its own
+        assert "score" not in a or a["end_effector"] in ("suction", "gripper")
+    assert sum(both["summary"]["picked_by"].values()) == both["summary"]["cleared"]
     entry = report["results"]["suction"]["known"]
     (run,) = entry["bins"]
     attempts = run["attempts"]
@@ -229,4 +234,6 @@ def test_graspd_eval_clear_runs_a_small_bin_until_empty_or_five_failures(server,
         assert [a["success"] for a in attempts[-MAX_FAILURES_IN_A_ROW:]] == [False] * 5
     summary = entry["summary"]
     assert summary["attempts"] == len(attempts) and summary["parts"] == 3
+    assert summary["within_payload"] <= 3 and summary["picked_by"].keys() <= {"suction"}
+    assert sum(summary["left_in_bin"].values()) == 3 - run["cleared"] == len(run["left_in_bin"])
     assert "parts cleared" in (out / "clearing.md").read_text()

@@ -15,6 +15,7 @@ from service.core.errors import EXIT_REFUSED, GraspdError
 from training.cli.workers import add_workers_option
 from training.data.dataset import EVAL_SPLITS, SPLIT_NAMES, dataset_end_effectors
 from training.data.labelled_scene import LABEL_MODES
+from training.eval.clearing import TOOLS as CLEARING_TOOLS
 from training.eval.evaluate import (
     Method,
     baseline_method,
@@ -283,7 +284,13 @@ def _clear_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bins", type=int, default=20, help="bins per part set")
     p.add_argument("--parts", nargs="+", choices=["known", "novel"], default=["known", "novel"])
     p.add_argument("--parts-per-bin", type=int, nargs=2, default=[5, 15], metavar=("LOW", "HIGH"))
-    _add_effector_option(p, ["suction"])
+    p.add_argument(
+        "--effector",
+        nargs="+",
+        choices=list(CLEARING_TOOLS),
+        default=["suction"],
+        help="the cell's tool: one end effector, or both (the answer's top-1 over both)",
+    )
     p.add_argument(
         "--bin-size",
         type=float,

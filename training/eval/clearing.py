@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.api.schemas import AvoidRegion, DetectOptions
+from service.api.schemas import END_EFFECTORS, AvoidRegion, DetectOptions
 from service.client import ClientError, GraspdClient, load_request
 from service.core.scene import Scene, write_scene
 from service.grasping.detector import pose_matrix
@@ -32,6 +32,9 @@ from training.progress import Progress
 from training.sim.physics import PhysicsConfig, drop
 from training.sim.truth import SceneTruth
 
+TOOLS = (*END_EFFECTORS, "both")
+"""What a clearing cell holds: one end effector, or both (it executes the answer's top-1 over
+both, whichever end effector that is)."""
 MAX_FAILURES_IN_A_ROW = 5
 """A bin counts as given up after this many failed attempts in a row (the issue's rule)."""
 CLEARING_SEED_CODE = 100
@@ -62,16 +65,17 @@ def bin_seed(base_seed: int, parts: str, index: int) -> int:
     )
 
 
-def _ask(client: GraspdClient, scene: Scene, effector: str, avoid: list[AvoidRegion], folder: Path):
-    """The server's best grasp of `effector` for the rendered scene outside `avoid`, or why
-    there is none: a cause of the pick judge's and the server's error or warnings."""
+def _ask(client: GraspdClient, scene: Scene, tool: str, avoid: list[AvoidRegion], folder: Path):
+    """The server's best grasp for `tool` (TOOLS) of the rendered scene outside `avoid`, or
+    why there is none: a cause of the pick judge's and the server's error or warnings."""
     write_scene(folder, scene)
-    options = DetectOptions(end_effectors=[effector], top_k=1, frames=["world"], avoid=avoid)
+    wanted = _effectors_of(tool)
+    options = DetectOptions(end_effectors=wanted, top_k=1, frames=["world"], avoid=avoid)
     try:
         response = client.detect(load_request(folder, options))
     except ClientError as exc:
         return None, "refused", f"{exc.kind.value}: {exc.message}"
-    grasps = [g for g in response.grasps if g.end_effector == effector]
+    grasps = [g for g in response.grasps if g.end_effector in wanted]  # ranked best first
     return (grasps[0], "", "") if grasps else (None, "no_grasp", "; ".join(response.warnings))
 
 
@@ -79,12 +83,12 @@ def clear_bin(
     client: GraspdClient,
     seed: int,
     parts: str,
-    effector: str,
+    tool: str,
     config: ClearingConfig,
     generator: GeneratorConfig,
     rules: JudgeRules,
 ) -> dict:
-    """Clear one bin; every attempt's verdict in order."""
+    """Clear one bin with `tool` (TOOLS); every attempt's verdict in order."""
     rng = np.random.default_rng(seed)
     drawn = draw_bin(rng, parts, generator, config.parts_per_bin)
     remaining, settled = list(drawn.parts), drawn.settled
@@ -98,7 +102,7 @@ def clear_bin(
             )
             scene = Scene(views=[view], bin_size_m=generator.bin_size_m)
             avoid = failed_here if config.avoid_failed else []
-            grasp, why, detail = _ask(client, scene, effector, avoid, Path(tmp))
+            grasp, why, detail = _ask(client, scene, tool, avoid, Path(tmp))
             if grasp is None:
                 attempts.append(
                     {
@@ -121,7 +125,7 @@ def clear_bin(
             )
             verdict = judge_grasp(
                 truth,
-                effector,
+                grasp.end_effector,
                 pose_matrix(grasp.poses.world),
                 grasp.width_m,
                 generator.end_effectors,
@@ -133,6 +137,7 @@ def clear_bin(
                     "cause": verdict.cause,
                     "detail": verdict.detail,
                     "score": grasp.score,
+                    "end_effector": grasp.end_effector,
                     "left": len(remaining),
                     "avoided": len(avoid),
                 }
@@ -143,7 +148,7 @@ def clear_bin(
                     AvoidRegion(
                         position_world=grasp.poses.world.position,
                         radius_m=config.avoid_radius_m,
-                        end_effectors=[effector],
+                        end_effectors=[grasp.end_effector],
                     )
                 )
                 continue
@@ -156,41 +161,56 @@ def clear_bin(
                     remaining, rng, generator.bin_size_m, PhysicsConfig(), settled.T_bin_parts[keep]
                 )
     cleared = sum(a["success"] for a in attempts)
+    effectors = generator.end_effectors
+    payloads = [getattr(effectors, e).max_payload_kg for e in _effectors_of(tool)]
     return {
         "seed": seed,
         "parts": len(drawn.parts),
+        "within_payload": int(sum(p.mass_kg <= max(payloads) for p in drawn.parts)),
         "cleared": cleared,
         "attempts": attempts,
+        "left_in_bin": [p.name for p in remaining],
     }
 
 
+def _effectors_of(tool: str) -> list[str]:
+    return list(END_EFFECTORS) if tool == "both" else [tool]
+
+
 def summarize(bins: list[dict]) -> dict:
-    """Parts cleared (%), attempts per cleared part, failures by cause, bins emptied."""
+    """Parts cleared (%), attempts per cleared part, failures by cause, bins emptied, picks by
+    end effector, and the parts light enough for the tool at all (the ceiling of parts
+    cleared)."""
     parts = sum(b["parts"] for b in bins)
     cleared = sum(b["cleared"] for b in bins)
     attempts = sum(len(b["attempts"]) for b in bins)
     causes = Counter(a["cause"] for b in bins for a in b["attempts"] if not a["success"])
+    picked_by = Counter(a["end_effector"] for b in bins for a in b["attempts"] if a["success"])
+    left = Counter(name for b in bins for name in b["left_in_bin"])
     return {
         "bins": len(bins),
         "parts": parts,
+        "within_payload": sum(b["within_payload"] for b in bins),
         "cleared": cleared,
         "cleared_share": cleared / parts if parts else None,
         "attempts": attempts,
         "attempts_per_part": attempts / cleared if cleared else None,
         "bins_emptied": sum(b["cleared"] == b["parts"] for b in bins),
         "failures": dict(causes.most_common()),
+        "picked_by": dict(picked_by.most_common()),
+        "left_in_bin": dict(left.most_common()),
     }
 
 
 def run_clearing(
     url: str,
     part_sets: list[str],
-    effectors: list[str],
+    tools: list[str],
     config: ClearingConfig,
     generator: GeneratorConfig | None = None,
     rules: JudgeRules | None = None,
 ) -> dict:
-    """`config.bins` bins of each part set cleared with each end effector."""
+    """`config.bins` bins of each part set cleared with each tool (TOOLS)."""
     generator = generator or GeneratorConfig()
     rules = rules or JudgeRules()
     client = GraspdClient(url, timeout_s=60.0)
@@ -200,16 +220,16 @@ def run_clearing(
         "bin_size_m": list(generator.bin_size_m),
         "results": {},
     }
-    for effector in effectors:
+    for tool in tools:
         for parts in part_sets:
-            progress = Progress(config.bins, f"{effector} {parts} bins cleared")
+            progress = Progress(config.bins, f"{tool} {parts} bins cleared")
             bins = []
             for i in range(config.bins):
                 seed = bin_seed(config.seed, parts, i)
-                bins.append(clear_bin(client, seed, parts, effector, config, generator, rules))
+                bins.append(clear_bin(client, seed, parts, tool, config, generator, rules))
                 progress.step()
             progress.close()
-            report["results"].setdefault(effector, {})[parts] = {
+            report["results"].setdefault(tool, {})[parts] = {
                 "summary": summarize(bins),
                 "bins": bins,
             }
@@ -235,20 +255,27 @@ def markdown(report: dict) -> str:
             else "no avoid regions sent (each request as if it were the first)."
         ),
         "",
-        "| end effector | parts | bins | parts cleared | attempts per cleared part | bins "
-        "emptied | failures by cause |",
-        "|---|---|---|---|---|---|---|",
+        "| tool | parts | bins | parts cleared | within the tool's payload | attempts per "
+        "cleared part | bins emptied | picks by end effector | failures by cause |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for effector, sets in report["results"].items():
+    for tool, sets in report["results"].items():
         for parts, entry in sets.items():
             s = entry["summary"]
             share = "n/a" if s["cleared_share"] is None else f"{100 * s['cleared_share']:.1f} %"
             per = "n/a" if s["attempts_per_part"] is None else f"{s['attempts_per_part']:.2f}"
             failures = ", ".join(f"{k} {v}" for k, v in s["failures"].items()) or "-"
+            by = ", ".join(f"{k} {v}" for k, v in s["picked_by"].items()) or "-"
             lines.append(
-                f"| {effector} | {parts} | {s['bins']} | {s['cleared']} / {s['parts']} ({share}) "
-                f"| {per} | {s['bins_emptied']} | {failures} |"
+                f"| {tool} | {parts} | {s['bins']} | {s['cleared']} / {s['parts']} ({share}) "
+                f"| {s['within_payload']} | {per} | {s['bins_emptied']} | {by} | {failures} |"
             )
+    lines.append("")
+    for tool, sets in report["results"].items():
+        for parts, entry in sets.items():
+            left = entry["summary"]["left_in_bin"]
+            named = ", ".join(f"{k} {v}" for k, v in left.items()) or "nothing"
+            lines.append(f"- Left in the {tool} {parts} bins: {named}.")
     lines += ["", "Causes: " + "; ".join(f"`{k}`: {v}" for k, v in CAUSES.items()), ""]
     return "\n".join(lines)
 
