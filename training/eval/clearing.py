@@ -49,8 +49,8 @@ class ClearingConfig:
     parts_per_bin: tuple[int, int] = (5, 15)
     seed: int = 0
     avoid_failed: bool = True
-    """Send the grasps that failed since the last pick as avoid regions (False: the issue's
-    first rule, every request as if it were the first)."""
+    """Send the grasps that failed since the last pick as avoid regions (False: every request
+    as if it were the first, as the loop was before)."""
     avoid_radius_m: float | None = None
     """Their radius; None: the service's default."""
 
