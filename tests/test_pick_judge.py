@@ -237,3 +237,13 @@ def test_graspd_eval_clear_runs_a_small_bin_until_empty_or_five_failures(server,
     assert summary["within_payload"] <= 3 and summary["picked_by"].keys() <= {"suction"}
     assert sum(summary["left_in_bin"].values()) == 3 - run["cleared"] == len(run["left_in_bin"])
     assert "parts cleared" in (out / "clearing.md").read_text()
+
+
+def test_graspd_eval_clear_refuses_an_avoid_radius_the_server_would(capsys):
+    from training.cli.graspd_eval import main
+
+    for radius, words in (("0.7", "less than or equal to 0.5"), ("abc", "not a number")):
+        with pytest.raises(SystemExit) as refused:
+            main(["clear", "--url", "http://127.0.0.1:1", "--avoid-radius", radius])
+        assert refused.value.code == 2
+        assert words in capsys.readouterr().err

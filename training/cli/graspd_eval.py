@@ -9,7 +9,9 @@ import sys
 from pathlib import Path
 from typing import get_args
 
-from service.api.schemas import DEFAULT_AVOID_RADIUS_M, END_EFFECTORS
+from pydantic import ValidationError
+
+from service.api.schemas import DEFAULT_AVOID_RADIUS_M, END_EFFECTORS, AvoidRegion, Vector3
 from service.core.config import DEFAULT_NUM_POINTS
 from service.core.errors import EXIT_REFUSED, GraspdError
 from training.cli.workers import add_workers_option
@@ -140,9 +142,23 @@ def _add_server_option(p: argparse.ArgumentParser) -> None:
 
 
 def _add_effector_option(
-    p: argparse.ArgumentParser, default: list[str], what: str = "end effectors"
+    p: argparse.ArgumentParser,
+    default: list[str],
+    what: str = "end effectors",
+    choices: tuple[str, ...] = END_EFFECTORS,
 ) -> None:
-    p.add_argument("--effector", nargs="+", choices=list(END_EFFECTORS), default=default, help=what)
+    p.add_argument("--effector", nargs="+", choices=list(choices), default=default, help=what)
+
+
+def _avoid_radius(text: str) -> float:
+    """An avoid radius as the server's schema accepts it, or argparse's error saying why."""
+    try:
+        radius = float(text)
+        return AvoidRegion(position_world=Vector3(x=0, y=0, z=0), radius_m=radius).radius_m
+    except ValidationError as exc:
+        raise argparse.ArgumentTypeError(f"{text}: {exc.errors()[0]['msg']}") from None
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text}: not a number of metres") from None
 
 
 def add_labels_option(p: argparse.ArgumentParser) -> None:
@@ -284,12 +300,11 @@ def _clear_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bins", type=int, default=20, help="bins per part set")
     p.add_argument("--parts", nargs="+", choices=["known", "novel"], default=["known", "novel"])
     p.add_argument("--parts-per-bin", type=int, nargs=2, default=[5, 15], metavar=("LOW", "HIGH"))
-    p.add_argument(
-        "--effector",
-        nargs="+",
-        choices=list(CLEARING_TOOLS),
-        default=["suction"],
-        help="the cell's tool: one end effector, or both (the answer's top-1 over both)",
+    _add_effector_option(
+        p,
+        ["suction"],
+        "the cell's tool: one end effector, or both (the answer's top-1 over both)",
+        CLEARING_TOOLS,
     )
     p.add_argument(
         "--bin-size",
@@ -308,7 +323,7 @@ def _clear_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--avoid-radius",
-        type=float,
+        type=_avoid_radius,
         metavar="M",
         help=f"their radius in metres (default: the service's, {DEFAULT_AVOID_RADIUS_M})",
     )
