@@ -208,7 +208,7 @@ def test_graspd_eval_clear_runs_a_small_bin_until_empty_or_five_failures(server,
     from training.eval.pick_judge import CAUSES
 
     out = tmp_path / "clear"
-    argv = ["clear", "--url", f"http://127.0.0.1:{server.http_port}", "--bins", "1"]
+    argv = ["clear", "--url", f"http://127.0.0.1:{server.http_port}", "--bins", "1", "--seed", "5"]
     argv += ["--parts", "known", "--parts-per-bin", "3", "3", "--effector", "suction", "both"]
     assert main([*argv, "--out", str(out)]) == 0
     report = json.loads((out / "clearing.json").read_text())
@@ -225,7 +225,9 @@ def test_graspd_eval_clear_runs_a_small_bin_until_empty_or_five_failures(server,
     assert attempts[0]["left"] == 3
     for i in range(1, len(attempts)):
         assert attempts[i]["left"] == attempts[i - 1]["left"] - attempts[i - 1]["success"]
-    # each request carries the grasps that failed since the last pick as avoid regions
+    # each request carries the grasps that failed since the last pick as avoid regions (this
+    # bin's cup first proposes a part too heavy for it, so regions are sent)
+    assert max(a["avoided"] for a in attempts) > 0
     failed_since = 0
     for a in attempts:
         assert a["avoided"] == failed_since

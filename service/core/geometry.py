@@ -83,8 +83,6 @@ def in_box(points: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
 def outside_balls(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """(N,) bool: True where a point (N, 3) lies outside every ball (centres (A, 3), radii
     (A,), one frame, metres); a point on a ball's surface is inside."""
-    if len(centres) == 0:
-        return np.ones(len(points), dtype=bool)
     squared = ((points[:, None, :] - centres[None, :, :]) ** 2).sum(axis=-1)
     return (squared > radii[None, :] ** 2).all(axis=1)
 
