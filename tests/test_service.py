@@ -54,13 +54,20 @@ def assert_error(reply: httpx.Response, status: int, kind: str, *words: str) -> 
 
 
 def check_grasps(response: DetectResponse, effectors: set[str]) -> None:
-    """Ranked best first, unit quaternions, the frames consistent, the tool's axes as
+    """Ranked best first (by pick rate where every grasp has one, else by score; each end
+    effector by score), unit quaternions, the frames consistent, the tool's axes as
     documented, inside the bin."""
     assert response.grasps
     assert {g.end_effector for g in response.grasps} == effectors
     assert [g.rank for g in response.grasps] == list(range(1, len(response.grasps) + 1))
-    scores = [g.score for g in response.grasps]
-    assert scores == sorted(scores, reverse=True)
+    rates = [g.pick_rate for g in response.grasps]
+    key = [g.score for g in response.grasps]
+    if all(rates):
+        key = [r.rate for r in rates]
+    assert key == sorted(key, reverse=True)
+    for effector in effectors:
+        scores = [g.score for g in response.grasps if g.end_effector == effector]
+        assert scores == sorted(scores, reverse=True)
     T_world_bin = pose_matrix(response.bin.pose_world)
     L, W, H = response.bin.size_m
     for g in response.grasps:

@@ -186,10 +186,24 @@ class Poses(_Message):
     world: Pose | None = None
 
 
+class PickRate(_Message):
+    """How often grasps scored like this one picked when measured (the scorer's pick
+    calibration): the rate, its 95 % Wilson interval and the judged grasps it rests on."""
+
+    rate: float = Field(ge=0, le=1)
+    low: float = Field(ge=0, le=1)
+    high: float = Field(ge=0, le=1)
+    grasps: int = Field(ge=1)
+
+
 class Grasp(_Message):
     """A grasp. Tool frame: z along the approach (into the part), y along the closing line."""
 
-    rank: int = Field(ge=1, description="1 is best, over all end effectors")
+    rank: int = Field(
+        ge=1,
+        description="1 is best, over all end effectors: by pick rate where every end effector "
+        "in the answer has a pick calibration, else by score",
+    )
     score: float = Field(ge=0, le=1, description="network probability or baseline score")
     end_effector: EndEffector
     poses: Poses
@@ -197,6 +211,9 @@ class Grasp(_Message):
     angle_rad: float | None = Field(default=None, description="gripper: angle about bin z")
     width_m: float | None = Field(default=None, description="gripper: opening width")
     contact_bin: Vector3 = Field(description="the scored surface point, bin frame")
+    pick_rate: PickRate | None = Field(
+        default=None, description="None where the scorer has no pick calibration"
+    )
 
 
 class BinInfo(_Message):
@@ -222,6 +239,9 @@ class ScorerInfo(_Message):
     scorer: ScorerName
     model: str = Field(default="", description="model name; empty for baseline and random")
     version: str = Field(default="", description="first 12 hex digits of the ONNX sha256")
+    calibration: str = Field(
+        default="", description="what its pick rates were measured on; empty: not calibrated"
+    )
 
 
 class DetectResponse(_Message):

@@ -336,7 +336,7 @@ def _grasp_table(response) -> str:
             f"{e} by {s.scorer}" + (f" {s.model}" if s.model else "")
             for e, s in response.scorers.items()
         ),
-        f"{'rank':>4} {'effector':8} {'score':>6}  {'x':>7} {'y':>7} {'z':>7}  "
+        f"{'rank':>4} {'effector':8} {'score':>6} {'picks':>5}  {'x':>7} {'y':>7} {'z':>7}  "
         f"{'qx':>7} {'qy':>7} {'qz':>7} {'qw':>7}  {'angle':>5} {'width':>6}   (world frame, m)",
     ]
     for g in response.grasps:
@@ -344,10 +344,15 @@ def _grasp_table(response) -> str:
         p, q = pose.position, pose.orientation
         angle = "" if g.angle_index is None else f"{g.angle_index:5d}"
         width = "" if g.width_m is None else f"{g.width_m:6.3f}"
+        rate = "" if g.pick_rate is None else f"{g.pick_rate.rate:5.0%}"
         lines.append(
-            f"{g.rank:4d} {g.end_effector:8} {g.score:6.3f}  {p.x:7.3f} {p.y:7.3f} {p.z:7.3f}  "
+            f"{g.rank:4d} {g.end_effector:8} {g.score:6.3f} {rate:>5}  "
+            f"{p.x:7.3f} {p.y:7.3f} {p.z:7.3f}  "
             f"{q.x:7.3f} {q.y:7.3f} {q.z:7.3f} {q.w:7.3f}  {angle:>5} {width:>6}"
         )
+    lines += [
+        f"picks column, {e}: {s.calibration}" for e, s in response.scorers.items() if s.calibration
+    ]
     lines += [f"warning {w}" for w in response.warnings]
     return "\n".join(lines)
 

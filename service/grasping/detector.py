@@ -34,6 +34,7 @@ from service.api.schemas import (
     DetectRequest,
     DetectResponse,
     Grasp,
+    PickRate,
     Pose,
     Poses,
     Quaternion,
@@ -87,6 +88,7 @@ from service.grasping.grasp_geometry import (
 from service.grasping.gripper_angles import GRIPPER_ANGLES, gripper_angle_rad
 from service.grasping.inference import CUDA_PROVIDER, AffordanceModel
 from service.grasping.model_card import ModelCard, find_cards, pipeline_for
+from service.grasping.pick_calibration import PickCalibration
 from service.perception.heightmap import occupancy_heightmap
 from service.perception.pipeline import PreprocessResult, preprocess
 
@@ -192,11 +194,17 @@ class LoadedModel:
     `network` itself where it is the only network loaded, the thread count was given or it runs
     on a GPU."""
 
+    def calibration(self, hybrid: bool) -> PickCalibration | None:
+        """The card's pick calibration of the scorer served: the network, or the hybrid."""
+        return self.card.pick_calibration.get("hybrid" if hybrid else "model")
+
     def info(self, hybrid: bool = False) -> ScorerInfo:
+        calibration = self.calibration(hybrid)
         return ScorerInfo(
             scorer="hybrid" if hybrid else "model",
             model=self.card.name,
             version=self.card.onnx.sha256[:12],
+            calibration="" if calibration is None else calibration.describe(),
         )
 
 
@@ -253,6 +261,11 @@ class Detector:
                     "CUDA provider could not start: this network runs on the CPU",
                     extra={"effector": effector, "providers": network.providers},
                 )
+
+    def calibration(self, effector: str) -> PickCalibration | None:
+        """The pick calibration of the scorer serving `effector`; None for the baselines."""
+        loaded = self.models.get(effector)
+        return None if loaded is None else loaded.calibration(effector in self.hybrid)
 
     def scorers(self) -> dict[str, ScorerInfo]:
         """Which scorer runs for each end effector."""
@@ -320,18 +333,21 @@ class Detector:
             wait(beside.values())
         scored |= {effector: future.result() for effector, future in beside.items()}
         candidates: list[GraspPose] = []
+        rates: list[PickRate | None] = []
         point_scores: dict[str, np.ndarray] = {}
         dropped: dict[str, dict[str, int]] = {}
         for effector, ((poses, point_scores[effector], dropped[effector]), ms) in scored.items():
             candidates += poses
+            rates += pick_rates(self.calibration(effector), [g.score for g in poses])
             timings[effector] = ms
-        candidates.sort(key=lambda g: -g.score)
+        order = ranking(candidates, rates)
+        candidates, rates = [candidates[i] for i in order], [rates[i] for i in order]
 
         view = scene.views[view_index]
         T_camera_bin = invert(view.T_world_camera) @ result.T_world_bin
         grasps = [
-            _grasp(rank, g, result.T_world_bin, T_camera_bin, frames)
-            for rank, g in enumerate(candidates, start=1)
+            _grasp(rank, g, rate, result.T_world_bin, T_camera_bin, frames)
+            for rank, (g, rate) in enumerate(zip(candidates, rates, strict=True), start=1)
         ]
         picture = None
         if options.picture:
@@ -354,6 +370,16 @@ class Detector:
                 warnings.append(
                     f"{effector} scorer random: an evaluation control, not grasp detection"
                 )
+        in_answer = dict.fromkeys(g.end_effector for g in candidates)
+        uncalibrated = [e for e in in_answer if self.calibration(e) is None]
+        if len(in_answer) > 1 and uncalibrated:
+            which = " and ".join(uncalibrated)
+            has = "scorer has" if len(uncalibrated) == 1 else "scorers have"
+            warnings.append(
+                f"grasps ranked by raw score across end effectors, but the {which} {has} no pick "
+                "calibration, so the scores are not on one scale: ask for one end effector, or "
+                "serve models calibrated with graspd-eval calibrate"
+            )
         scorers = self.scorers()
         response = DetectResponse(
             request_id=request.request_id or uuid.uuid4().hex[:16],
@@ -568,6 +594,31 @@ def scene_from_request(request: DetectRequest, cell: Cell | None = None) -> Scen
     return scene
 
 
+def pick_rates(calibration: PickCalibration | None, scores: list[float]) -> list[PickRate | None]:
+    """Each raw score's measured pick rate under `calibration` (all None without one)."""
+    if calibration is None:
+        return [None] * len(scores)
+    blocks = [calibration.blocks[i] for i in calibration.block_of(np.asarray(scores))]
+    return [
+        PickRate(
+            rate=round(b.rate, 4),
+            low=round(b.interval95[0], 4),
+            high=round(b.interval95[1], 4),
+            grasps=b.grasps,
+        )
+        for b in blocks
+    ]
+
+
+def ranking(candidates: list[GraspPose], rates: list[PickRate | None]) -> list[int]:
+    """The order of the candidates, best first: by pick rate then score where every one has a
+    pick rate (a rate's blocks are monotone in score, so each end effector keeps its own
+    order), else by score alone."""
+    if all(r is not None for r in rates):
+        return sorted(range(len(candidates)), key=lambda i: (-rates[i].rate, -candidates[i].score))
+    return sorted(range(len(candidates)), key=lambda i: -candidates[i].score)
+
+
 def pose_matrix(pose: Pose) -> np.ndarray:
     """(4, 4) of a Pose."""
     q = pose.orientation
@@ -590,6 +641,7 @@ def pose_message(T: np.ndarray) -> Pose:
 def _grasp(
     rank: int,
     g: GraspPose,
+    pick_rate: PickRate | None,
     T_world_bin: np.ndarray,
     T_camera_bin: np.ndarray,
     frames: list[str],
@@ -607,6 +659,7 @@ def _grasp(
         angle_rad=round(float(gripper_angle_rad(g.angle_index)), 6) if gripper else None,
         width_m=round(g.width_m, 5) if gripper else None,
         contact_bin=Vector3(x=c[0], y=c[1], z=c[2]),
+        pick_rate=pick_rate,
     )
 
 

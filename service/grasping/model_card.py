@@ -13,6 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from service.core.config import DEFAULT_NUM_POINTS, PipelineConfig, PreprocessConfig
 from service.core.errors import GraspdError, describe_validation_error
+from service.grasping.pick_calibration import CalibratedScorer, PickCalibration
 
 CARD_FORMAT = "graspd.model-card/v2"
 """v2 added `preprocessing`; a v1 card is refused (it cannot say what its network was fed)."""
@@ -145,6 +146,11 @@ class ModelCard(_Strict):
     onnx: OnnxFile
     training: Training
     evaluation: Evaluation
+    pick_calibration: dict[CalibratedScorer, PickCalibration] = Field(
+        default_factory=dict,
+        description="per scorer, its raw score as a measured pick rate (graspd-eval calibrate); "
+        "absent: the network's scores are not comparable with another end effector's",
+    )
 
     @model_validator(mode="after")
     def _features_fill_the_input(self) -> ModelCard:

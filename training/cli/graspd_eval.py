@@ -1,10 +1,12 @@
-"""`graspd-eval`: the paper's evaluation. `graspd-eval precision` gives a method's precision
-figures on the dataset's test sets; `graspd-eval benchmark` runs the paper's comparison of the
-GCNs, the two-stream FCN and the baseline."""
+"""`graspd-eval`: the paper's evaluation and pick success. `precision` gives a method's
+precision figures on the dataset's test sets; `benchmark` runs the paper's comparison of the
+GCNs, the two-stream FCN and the baseline; `picks` and `clear` judge a running service's grasps
+in simulation; `calibrate` turns judged picks into the cards' pick calibrations."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 from typing import get_args
@@ -17,6 +19,7 @@ from service.core.errors import EXIT_REFUSED, GraspdError
 from training.cli.workers import add_workers_option
 from training.data.dataset import EVAL_SPLITS, SPLIT_NAMES, dataset_end_effectors
 from training.data.labelled_scene import LABEL_MODES
+from training.eval.calibrate import CALIBRATION_SPLITS
 from training.eval.clearing import TOOLS as CLEARING_TOOLS
 from training.eval.evaluate import (
     Method,
@@ -283,6 +286,65 @@ def _run_picks(args: argparse.Namespace) -> int:
     return 0
 
 
+def _calibrate_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="the served networks' scores as measured pick rates, written into their cards",
+        description="Read a graspd-eval picks report (OUT/picks.json) of the validation split, "
+        "fit for each end effector a network scored a monotone map from raw score to the share "
+        "of judged grasps that picked, and write it into that network's model card in MODELS "
+        "under the scorer that ran (model or hybrid). A server loading those cards ranks grasps "
+        "of both end effectors by pick rate and returns each grasp's rate with its interval.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--picks", type=Path, required=True, help="picks.json of graspd-eval picks")
+    p.add_argument("--models", type=Path, required=True, help="folder of the cards to update")
+    p.add_argument(
+        "--split",
+        choices=list(CALIBRATION_SPLITS),
+        default="val",
+        help="the split to fit on (Test 1 and Test 2 are kept for the final figures)",
+    )
+    p.add_argument(
+        "--held-out",
+        nargs="*",
+        choices=sorted(EVAL_SPLITS),
+        default=[],
+        help="splits of the same report to read the fitted rates against (not fitted on)",
+    )
+    p.set_defaults(run=_run_calibrate)
+
+
+def _run_calibrate(args: argparse.Namespace) -> int:
+    from training.eval.calibrate import (
+        calibrations_from_report,
+        held_out,
+        markdown,
+        write_calibrations,
+    )
+
+    try:
+        report = json.loads(args.picks.read_text())
+    except (OSError, ValueError) as exc:
+        raise GraspdError(f"--picks {args.picks}: not a readable picks report ({exc})") from None
+    fitted = calibrations_from_report(report, args.split)
+    if not fitted:
+        raise GraspdError(
+            f"--picks {args.picks}: no {args.split} scenes scored by a network (model or "
+            "hybrid): nothing to calibrate"
+        )
+    if args.split in args.held_out:
+        raise GraspdError(f"--held-out {args.split}: the split fitted on is not held out")
+    cards = write_calibrations(fitted, args.models)
+    held = {
+        effector: held_out(report, effector, calibration, args.held_out)
+        for effector, (_, _, calibration) in fitted.items()
+    }
+    print(markdown(fitted, held))
+    print(f"wrote {', '.join(str(args.models / (c.name + '.json')) for c in cards)}")
+    return 0
+
+
 def _clear_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "clear",
@@ -355,6 +417,7 @@ def build_parser() -> argparse.ArgumentParser:
     _precision_parser(sub)
     _benchmark_parser(sub)
     _picks_parser(sub)
+    _calibrate_parser(sub)
     _clear_parser(sub)
     return parser
 

@@ -19,6 +19,7 @@ from service.core.config import EndEffectorConfig
 from service.core.geometry import invert
 from service.core.proportion import wilson
 from service.core.scene import load_scene
+from service.core.version import code_version, source_digest
 from service.grasping.detector import pose_matrix
 from service.grasping.drawing import draw_grasps, project
 from service.grasping.grasp_geometry import GraspPose
@@ -57,9 +58,11 @@ def judge_scene(
                 "width_m": g.width_m,
             }
         )
+    scorer = response.scorers.get(effector)
     return {
         "scene": folder.name,
-        "scorer": response.scorers[effector].scorer if effector in response.scorers else None,
+        "scorer": None if scorer is None else scorer.scorer,
+        "version": None if scorer is None else scorer.version,
         "warnings": response.warnings,
         "verdicts": verdicts,
     }
@@ -102,7 +105,12 @@ def run_picks(
     end_effectors = dataset_end_effectors(data)
     client = GraspdClient(url, timeout_s=60.0)
     by_split = folders_by_split(data)
-    report: dict = {"url": url, "top_k": TOP_K, "results": {}}
+    report: dict = {
+        "url": url,
+        "top_k": TOP_K,
+        "code_version": f"{code_version()}, service source {source_digest('service')}",
+        "results": {},
+    }
     for effector in effectors:
         for split in splits:
             folders = by_split.get(split, [])[:scenes_per_split]

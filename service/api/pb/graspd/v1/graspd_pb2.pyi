@@ -111,7 +111,7 @@ class Poses(_message.Message):
     def __init__(self, bin: _Optional[_Union[Pose, _Mapping]] = ..., camera: _Optional[_Union[Pose, _Mapping]] = ..., world: _Optional[_Union[Pose, _Mapping]] = ...) -> None: ...
 
 class Grasp(_message.Message):
-    __slots__ = ("rank", "score", "end_effector", "poses", "angle_index", "angle_rad", "width_m", "contact_bin")
+    __slots__ = ("rank", "score", "end_effector", "poses", "angle_index", "angle_rad", "width_m", "contact_bin", "pick_rate")
     RANK_FIELD_NUMBER: _ClassVar[int]
     SCORE_FIELD_NUMBER: _ClassVar[int]
     END_EFFECTOR_FIELD_NUMBER: _ClassVar[int]
@@ -120,6 +120,7 @@ class Grasp(_message.Message):
     ANGLE_RAD_FIELD_NUMBER: _ClassVar[int]
     WIDTH_M_FIELD_NUMBER: _ClassVar[int]
     CONTACT_BIN_FIELD_NUMBER: _ClassVar[int]
+    PICK_RATE_FIELD_NUMBER: _ClassVar[int]
     rank: int
     score: float
     end_effector: str
@@ -128,7 +129,20 @@ class Grasp(_message.Message):
     angle_rad: float
     width_m: float
     contact_bin: Vector3
-    def __init__(self, rank: _Optional[int] = ..., score: _Optional[float] = ..., end_effector: _Optional[str] = ..., poses: _Optional[_Union[Poses, _Mapping]] = ..., angle_index: _Optional[int] = ..., angle_rad: _Optional[float] = ..., width_m: _Optional[float] = ..., contact_bin: _Optional[_Union[Vector3, _Mapping]] = ...) -> None: ...
+    pick_rate: PickRate
+    def __init__(self, rank: _Optional[int] = ..., score: _Optional[float] = ..., end_effector: _Optional[str] = ..., poses: _Optional[_Union[Poses, _Mapping]] = ..., angle_index: _Optional[int] = ..., angle_rad: _Optional[float] = ..., width_m: _Optional[float] = ..., contact_bin: _Optional[_Union[Vector3, _Mapping]] = ..., pick_rate: _Optional[_Union[PickRate, _Mapping]] = ...) -> None: ...
+
+class PickRate(_message.Message):
+    __slots__ = ("rate", "low", "high", "grasps")
+    RATE_FIELD_NUMBER: _ClassVar[int]
+    LOW_FIELD_NUMBER: _ClassVar[int]
+    HIGH_FIELD_NUMBER: _ClassVar[int]
+    GRASPS_FIELD_NUMBER: _ClassVar[int]
+    rate: float
+    low: float
+    high: float
+    grasps: int
+    def __init__(self, rate: _Optional[float] = ..., low: _Optional[float] = ..., high: _Optional[float] = ..., grasps: _Optional[int] = ...) -> None: ...
 
 class BinInfo(_message.Message):
     __slots__ = ("pose_world", "size_m", "localized", "fit_quality", "part_quality", "confidence", "suspect")
@@ -156,14 +170,16 @@ class BinInfo(_message.Message):
     def __init__(self, pose_world: _Optional[_Union[Pose, _Mapping]] = ..., size_m: _Optional[_Iterable[float]] = ..., localized: _Optional[bool] = ..., fit_quality: _Optional[float] = ..., part_quality: _Optional[_Mapping[str, float]] = ..., confidence: _Optional[float] = ..., suspect: _Optional[bool] = ...) -> None: ...
 
 class ScorerInfo(_message.Message):
-    __slots__ = ("scorer", "model", "version")
+    __slots__ = ("scorer", "model", "version", "calibration")
     SCORER_FIELD_NUMBER: _ClassVar[int]
     MODEL_FIELD_NUMBER: _ClassVar[int]
     VERSION_FIELD_NUMBER: _ClassVar[int]
+    CALIBRATION_FIELD_NUMBER: _ClassVar[int]
     scorer: str
     model: str
     version: str
-    def __init__(self, scorer: _Optional[str] = ..., model: _Optional[str] = ..., version: _Optional[str] = ...) -> None: ...
+    calibration: str
+    def __init__(self, scorer: _Optional[str] = ..., model: _Optional[str] = ..., version: _Optional[str] = ..., calibration: _Optional[str] = ...) -> None: ...
 
 class DetectResponse(_message.Message):
     __slots__ = ("request_id", "grasps", "bin", "timings_ms", "scorers", "warnings", "picture_png")

@@ -1,0 +1,185 @@
+"""Pick calibration: the monotone fit on hand-made judged grasps, the card's refusal of a map
+that falls, `graspd-eval calibrate` writing the map into the card of the network that answered,
+and a real server ranking both end effectors by pick rate (or warning that it cannot)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from service.api.schemas import DetectOptions
+from service.client import GraspdClient, load_request
+from service.grasping.model_card import find_cards, load_card
+from service.grasping.pick_calibration import PickCalibration, ScoreBlock
+from training.cli.graspd_eval import main as graspd_eval
+from training.eval.calibrate import fit_blocks
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
+
+
+def calibration(*blocks: tuple[float, float, int, int]) -> PickCalibration:
+    return PickCalibration(
+        split="val",
+        scenes=10,
+        top_k=5,
+        min_block_grasps=1,
+        blocks=[ScoreBlock(score_min=a, score_max=b, grasps=n, picked=k) for a, b, n, k in blocks],
+        code_version="test",
+        judge="hand-made",
+    )
+
+
+def test_fit_pools_a_falling_rate_and_merges_small_blocks():
+    scores = np.array([0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    picked = np.array([0, 1, 0, 1, 1, 1], bool)
+    blocks = fit_blocks(scores, picked, 1)
+    assert [(b.score_min, b.score_max, b.grasps, b.picked) for b in blocks] == [
+        (0.1, 0.1, 1, 0),
+        (0.2, 0.3, 2, 1),
+        (0.4, 0.6, 3, 3),
+    ]
+    merged = fit_blocks(scores, picked, 2)  # the lone 0.1 joins its only neighbour
+    assert [(b.score_min, b.score_max, b.picked) for b in merged] == [(0.1, 0.3, 1), (0.4, 0.6, 3)]
+    assert [b.grasps for b in fit_blocks(scores, picked, 7)] == [6]
+
+
+def test_fit_keeps_equal_scores_in_one_block_and_pools_backwards():
+    scores = np.array([0.2, 0.2, 0.5, 0.7, 0.9])
+    picked = np.array([1, 0, 1, 0, 0], bool)
+    blocks = fit_blocks(scores, picked, 1)
+    # 0.2 (1 of 2) and 0.5 (1) pool to 2 of 3, then 0.7 and 0.9 (0) pull everything into one
+    assert [(b.score_min, b.score_max, b.grasps, b.picked) for b in blocks] == [(0.2, 0.9, 5, 2)]
+    with pytest.raises(Exception, match="no judged grasps"):
+        fit_blocks(np.array([]), np.array([], bool), 1)
+
+
+def test_a_score_takes_the_block_at_or_below_it():
+    c = calibration((0.1, 0.3, 10, 2), (0.5, 0.8, 10, 9))
+    np.testing.assert_array_equal(c.block_of(np.array([0.0, 0.1, 0.4, 0.5, 0.99])), [0, 0, 0, 1, 1])
+    low, high = c.blocks[1].interval95
+    assert low < 0.9 < high
+
+
+def test_a_card_refuses_a_rate_that_falls_or_blocks_out_of_order():
+    with pytest.raises(ValidationError, match="falls"):
+        calibration((0.1, 0.3, 10, 5), (0.5, 0.8, 10, 4))
+    with pytest.raises(ValidationError, match="order"):
+        calibration((0.1, 0.6, 10, 5), (0.5, 0.8, 10, 6))
+
+
+def copy_models(folder: Path, keep_calibration: bool = False) -> Path:
+    """The shipped cards and networks, their pick calibrations taken off unless kept."""
+    folder.mkdir()
+    for card in find_cards(MODELS).values():
+        shutil.copy(MODELS / card.onnx.file, folder)
+        if not keep_calibration:
+            card = card.model_copy(update={"pick_calibration": {}})
+        (folder / f"{card.name}.json").write_text(card.model_dump_json(indent=2))
+    return folder
+
+
+def picks_report(version: str, scorer: str = "model", splits: tuple = ("val",)) -> dict:
+    """A picks.json as graspd-eval picks writes it: 80 judged suction grasps, those scored
+    above 0.4 picked."""
+    rng = np.random.default_rng(0)
+    scenes = []
+    for i in range(16):
+        scores = np.sort(rng.random(5))[::-1]
+        verdicts = [{"score": float(s), "success": bool(s > 0.4)} for s in scores]
+        scenes.append(
+            {"scene": f"s{i}", "scorer": scorer, "version": version, "verdicts": verdicts}
+        )
+    summary: dict = {}
+    return {
+        "top_k": 5,
+        "code_version": "test",
+        "results": {"suction": {split: {"summary": summary, "scenes": scenes} for split in splits}},
+    }
+
+
+def test_calibrate_writes_the_map_into_the_card_of_the_network_that_answered(tmp_path, capsys):
+    models = copy_models(tmp_path / "models")
+    version = load_card(models / "suction.json").onnx.sha256[:12]
+    picks = tmp_path / "picks.json"
+    picks.write_text(json.dumps(picks_report(version, splits=("val", "test1"))))
+    args = ["calibrate", "--picks", str(picks), "--models", str(models)]
+    assert graspd_eval([*args, "--held-out", "test1"]) == 0
+    card = load_card(models / "suction.json")
+    fitted = card.pick_calibration["model"]
+    assert fitted.grasps == 80 and fitted.scenes == 16 and fitted.split == "val"
+    assert [b.rate for b in fitted.blocks] == [0.0, 1.0]  # each block of 30 grasps or more
+    assert fitted.blocks[0].score_max <= 0.4 < fitted.blocks[1].score_min
+    assert load_card(models / "gripper.json").pick_calibration == {}
+    out = capsys.readouterr().out
+    assert f"suction (network {version}, scorer model)" in out
+    assert "| rate [95 %] | test1 |" in out and "| 0.0% of 31 |" in out, out
+    assert graspd_eval([*args, "--held-out", "val"]) == 2
+    assert "the split fitted on is not held out" in capsys.readouterr().err
+
+    picks.write_text(json.dumps(picks_report("0123456789ab")))
+    assert graspd_eval(["calibrate", "--picks", str(picks), "--models", str(models)]) == 2
+    assert "scored by network version 0123456789ab" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # the test sets are not for fitting
+        graspd_eval(
+            ["calibrate", "--picks", str(picks), "--models", str(models), "--split", "test1"]
+        )
+    picks.write_text(json.dumps(picks_report(version, scorer="baseline")))
+    assert graspd_eval(["calibrate", "--picks", str(picks), "--models", str(models)]) == 2
+    assert "nothing to calibrate" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_server_ranks_both_end_effectors_by_pick_rate_and_warns_without_one(
+    tmp_path, start_servers, sample_scene
+):
+    """Suction calibrated to pick 20 % below a score of 0.5 and 95 % above, the gripper hybrid
+    to 98 %: every gripper grasp leads, though suction's scores are higher, and each tool keeps
+    its own score order, over HTTP and gRPC.
+    With only suction calibrated the answer is ranked by score and says why."""
+    models = copy_models(tmp_path / "models")
+    suction = calibration((0.0, 0.49, 30, 6), (0.5, 1.0, 40, 38))
+    gripper = calibration((0.0, 1.0, 50, 49))
+    for name, scorer, fitted in [("suction", "model", suction), ("gripper", "hybrid", gripper)]:
+        card = load_card(models / f"{name}.json")
+        card = card.model_copy(update={"pick_calibration": {scorer: fitted}})
+        (models / f"{name}.json").write_text(card.model_dump_json(indent=2))
+    servers = start_servers(models=models)
+    request = load_request(sample_scene, DetectOptions(top_k=4, frames=["world"]))
+    answer = GraspdClient(f"http://127.0.0.1:{servers.http_port}").detect(request)
+    assert answer.scorers["suction"].calibration.startswith("pick rate measured on 70 judged")
+    expected = {"gripper": lambda s: 0.98, "suction": lambda s: 0.95 if s >= 0.5 else 0.2}
+    rates = [g.pick_rate.rate for g in answer.grasps]
+    assert rates == [expected[g.end_effector](g.score) for g in answer.grasps]
+    assert rates == sorted(rates, reverse=True)
+    best = {e: max(g.score for g in answer.grasps if g.end_effector == e) for e in expected}
+    assert best["suction"] > best["gripper"], "by score, suction would lead"
+    tools = [g.end_effector for g in answer.grasps]
+    assert tools == ["gripper"] * tools.count("gripper") + ["suction"] * 4
+    assert tools.count("gripper") >= 2  # the sample has 3 gripper grasps
+    for effector in ("suction", "gripper"):
+        scores = [g.score for g in answer.grasps if g.end_effector == effector]
+        assert scores == sorted(scores, reverse=True)
+    assert not any("pick calibration" in w for w in answer.warnings)
+    with GraspdClient(f"grpc://127.0.0.1:{servers.grpc_port}") as grpc_client:
+        over_grpc = grpc_client.detect(request)
+    strip = {"request_id", "timings_ms"}
+    assert over_grpc.model_dump(exclude=strip) == answer.model_dump(exclude=strip)
+
+    card = load_card(models / "gripper.json").model_copy(update={"pick_calibration": {}})
+    (models / "gripper.json").write_text(card.model_dump_json(indent=2))
+    servers = start_servers(models=models)
+    mixed = GraspdClient(f"http://127.0.0.1:{servers.http_port}").detect(request)
+    scores = [g.score for g in mixed.grasps]
+    assert scores == sorted(scores, reverse=True)
+    assert {g.end_effector for g in mixed.grasps if g.pick_rate is None} == {"gripper"}
+    assert mixed.scorers["gripper"].calibration == ""
+    assert any("the gripper scorer has no pick calibration" in w for w in mixed.warnings)
+    alone = GraspdClient(f"http://127.0.0.1:{servers.http_port}").detect(
+        sample_scene, DetectOptions(end_effectors=["gripper"], top_k=2)
+    )
+    assert not any("pick calibration" in w for w in alone.warnings)
