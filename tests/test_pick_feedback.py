@@ -70,10 +70,18 @@ def test_feedback_over_http_grpc_and_the_cli_is_counted(start_servers, sample_sc
     assert rows["suction"]["model"] == "suction" and rows["suction"]["requests"] == 1
     assert rows["gripper"]["outcomes"] == {"missed": 1} and rows["gripper"]["attempts"] == 1
     assert rows["gripper"]["interval95"][0] == 0.0 and rows["suction"]["latency_ms"]["p50"] > 0
+    rated = {
+        g.end_effector: g.pick_rate.rate for g in answer.grasps if g.rank in by_effector.values()
+    }
+    check = rows["suction"]["pick_rate_check"]  # the shipped cards carry pick calibrations
+    assert (check["attempts"], check["picked"], check["verdict"]) == (1, 1, "consistent")
+    assert check["expected_rate"] == pytest.approx(rated["suction"], abs=1e-4)
+    assert rows["gripper"]["pick_rate_check"]["picked"] == 0  # missed, replacing the drop
     metrics = httpx.get(f"{_url(servers)}/metrics").text
     assert 'graspd_picks_total{cell="",outcome="picked",scorer="suction"} 1.0' in metrics
     summary = httpx.get(f"{_url(servers)}/v1/requests/{answer.request_id}").json()
     assert [g["rank"] for g in summary["grasps"]] == [g.rank for g in answer.grasps]
+    assert [g["pick_rate"] for g in summary["grasps"]] == [g.pick_rate.rate for g in answer.grasps]
     assert summary["dropped"]["suction"]["examined"] >= len(answer.grasps) // 2
     assert summary["images"] == [] and "--record-images" in summary["images_note"]
 

@@ -24,7 +24,13 @@ from service.api.schemas import (
 from service.core.errors import RequestError, UnknownRequestError
 from service.core.proportion import wilson
 from service.records import tables
-from service.records.stats import LATENCY_STEP, StatsInput, latency_bucket, pick_stats
+from service.records.stats import (
+    LATENCY_STEP,
+    StatsInput,
+    latency_bucket,
+    pick_rate_check,
+    pick_stats,
+)
 from service.records.store import PendingRecord, RecordStore
 from service.records.summary import RecordedGrasp, RequestSummary
 from service.serve.pick_records import StorageStartupError, local_database_url
@@ -34,7 +40,9 @@ SUCTION = ScorerInfo(scorer="model", model="suction", version="6ecfd815bd1d")
 GRIPPER = ScorerInfo(scorer="baseline")
 
 
-def _summary(request_id: str, cell: str = "", effectors=("suction", "gripper"), at=None):
+def _summary(
+    request_id: str, cell: str = "", effectors=("suction", "gripper"), at=None, rates=None
+):
     grasps = [
         RecordedGrasp(
             rank=i + 1,
@@ -42,6 +50,7 @@ def _summary(request_id: str, cell: str = "", effectors=("suction", "gripper"), 
             end_effector=e,
             pose_bin=IDENTITY,
             contact_bin=Vector3(x=0, y=0, z=0.05),
+            pick_rate=None if rates is None else rates[i],
         )
         for i, e in enumerate(effectors)
     ]
@@ -126,6 +135,53 @@ def test_feedback_round_trip_replacement_and_refusals(store):
         store.add_feedback(FeedbackRequest(request_id="r1", rank=3, outcome="picked"))
 
 
+def test_attempts_at_rated_grasps_are_read_against_their_pick_rates(store):
+    """Attempts at grasps with a pick rate count with it, a replaced report is taken back, and
+    grasps without a rate and reports that were no attempt are not counted."""
+    for i in range(4):
+        summary = _summary(f"r{i}", "line-3", ("suction", "suction"), rates=[0.9, None])
+        store.add_request(_record(summary))
+    for i, outcome in enumerate(["picked", "dropped", "missed", "not_attempted"]):
+        store.add_feedback(FeedbackRequest(request_id=f"r{i}", rank=1, outcome=outcome))
+        store.add_feedback(FeedbackRequest(request_id=f"r{i}", rank=2, outcome="picked"))
+    store.add_feedback(FeedbackRequest(request_id="r2", rank=1, outcome="picked"))  # replaces
+    row = next(r for r in store.stats(0).rows if r.end_effector == "suction")
+    assert (row.attempts, row.picked) == (7, 6)
+    check = row.pick_rate_check
+    assert (check.attempts, check.picked) == (3, 2)
+    assert check.expected_rate == pytest.approx(0.9) and check.verdict == "consistent"
+    store.add_request(_record(_summary("plain", "line-4", ("gripper",))))
+    store.add_feedback(FeedbackRequest(request_id="plain", rank=1, outcome="picked"))
+    assert {r.pick_rate_check for r in store.stats(0, "line-4").rows} == {None}
+
+
+def test_a_database_of_the_first_schema_is_upgraded_with_its_counts(tmp_path):
+    """A database made by migration 0001, with statistics in it, opens at the latest schema:
+    the old hours count, with no rated attempts."""
+    from alembic import command
+    from alembic.config import Config
+
+    from service.records.store import MIGRATIONS
+
+    url = local_database_url(tmp_path / "records", 0)
+    engine = create_engine(url)
+    config = Config()
+    config.set_main_option("script_location", MIGRATIONS)
+    with engine.begin() as connection:
+        config.attributes["connection"] = connection
+        command.upgrade(config, "0001")
+        connection.exec_driver_sql(
+            "INSERT INTO hourly_stats (hour, cell, end_effector, scorer, model, version, "
+            "requests, picked, dropped, missed, collision, not_attempted) "
+            "VALUES (1, 'old', 'suction', 'model', 'suction', 'v0', 3, 2, 1, 0, 0, 0)"
+        )
+    engine.dispose()
+    store = RecordStore(url)
+    (row,) = store.stats(0).rows
+    assert (row.requests, row.attempts, row.picked, row.pick_rate_check) == (3, 3, 2, None)
+    store.close()
+
+
 def test_records_survive_reopening(database_url):
     url = database_url
     first = RecordStore(url)
@@ -185,6 +241,16 @@ def test_the_statistics_count_attempts_with_their_interval():
     p = with_requests.latency_ms  # nearest rank, the upper edge of its bucket: never lower
     assert 200 <= p.p50 <= 200 * LATENCY_STEP and 400 <= p.p95 == p.p99 <= 400 * LATENCY_STEP
     assert pick_stats(StatsInput()) == []
+
+
+@pytest.mark.parametrize(
+    ("picked", "expected", "verdict"),
+    [(12, 0.9, "below"), (26, 0.9, "consistent"), (30, 0.6, "above")],
+)
+def test_a_pick_rate_check_says_where_the_cell_stands(picked, expected, verdict):
+    check = pick_rate_check(30, picked, 30 * expected)
+    assert check.verdict == verdict and check.interval95 == pytest.approx(wilson(picked, 30))
+    assert check.expected_rate == pytest.approx(expected)
 
 
 def test_an_unusable_data_folder_is_refused_at_start_up(tmp_path):

@@ -316,6 +316,20 @@ class Percentiles(_Message):
     p99: float
 
 
+class PickRateCheck(_Message):
+    """The cell's attempts at grasps that carried a pick rate, against what those rates
+    expected: `below` when the measured rate's 95 % interval lies wholly under the expected
+    rate (this cell's parts pick less often than the calibration scenes'), `above` wholly
+    over it, else `consistent` (the calibration's own spread is not part of the test)."""
+
+    attempts: int = Field(ge=1)
+    picked: int = Field(ge=0)
+    expected_rate: float = Field(description="the mean pick rate of those grasps")
+    success_rate: float
+    interval95: tuple[float, float]
+    verdict: Literal["below", "consistent", "above"]
+
+
 class StatsRow(_Message):
     """One cell and one scorer (model and version) of one end effector."""
 
@@ -334,6 +348,9 @@ class StatsRow(_Message):
     )
     outcomes: dict[str, int] = Field(description="reports by outcome")
     latency_ms: Percentiles | None = Field(description="server-side latency of those requests")
+    pick_rate_check: PickRateCheck | None = Field(
+        default=None, description="None without attempts at grasps that carried a pick rate"
+    )
 
 
 class Stats(_Message):

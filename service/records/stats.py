@@ -1,13 +1,14 @@
 """Pick statistics from the database's hourly counts (pure): per cell and per scorer of each
-end effector, requests, reports by outcome, the success rate with its 95 % Wilson interval, and
-latency percentiles read from a histogram of geometric buckets."""
+end effector, requests, reports by outcome, the success rate with its 95 % Wilson interval,
+latency percentiles read from a histogram of geometric buckets, and the attempts at grasps with
+a pick rate read against it."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
-from service.api.schemas import ATTEMPTED, Percentiles, StatsRow
+from service.api.schemas import ATTEMPTED, Percentiles, PickRateCheck, StatsRow
 from service.core.proportion import wilson
 
 LATENCY_STEP = 1.025
@@ -28,6 +29,8 @@ class StatsInput:
     """Requests per latency_bucket."""
     outcomes: dict[Key, dict[str, int]] = field(default_factory=dict)
     """Reports per outcome."""
+    rated: dict[Key, tuple[int, int, float]] = field(default_factory=dict)
+    """(attempts, picked, expected picks) of the attempts at grasps with a pick rate."""
 
 
 def latency_bucket(ms: float) -> int:
@@ -80,6 +83,24 @@ def pick_stats(counts: StatsInput) -> list[StatsRow]:
                 interval95=wilson(picked, attempts),
                 outcomes=dict(sorted(outcomes.items())),
                 latency_ms=percentiles(counts.latency.get(key, {})),
+                pick_rate_check=pick_rate_check(*counts.rated[key])
+                if key in counts.rated
+                else None,
             )
         )
     return result
+
+
+def pick_rate_check(attempts: int, picked: int, expected_picks: float) -> PickRateCheck:
+    """The measured rate of rated attempts, its interval, and how it stands to the expected."""
+    expected = expected_picks / attempts
+    low, high = wilson(picked, attempts)
+    verdict = "below" if high < expected else "above" if low > expected else "consistent"
+    return PickRateCheck(
+        attempts=attempts,
+        picked=picked,
+        expected_rate=round(expected, 4),
+        success_rate=picked / attempts,
+        interval95=(low, high),
+        verdict=verdict,
+    )

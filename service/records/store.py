@@ -91,7 +91,8 @@ class RecordStore:
             ).inserted_primary_key[0]
             hour = _hour(s.created_at)
             for effector, info in s.scorers.items():
-                key = {"hour": hour, "cell": s.cell, "end_effector": effector, **info.model_dump()}
+                scorer = info.model_dump(include={"scorer", "model", "version"})
+                key = {"hour": hour, "cell": s.cell, "end_effector": effector, **scorer}
                 _count(db, tables.hourly_stats, key, {"requests": 1})
                 bucket = {"bucket": latency_bucket(s.latency_ms)}
                 _count(db, tables.hourly_latency, key | bucket, {"requests": 1})
@@ -179,7 +180,7 @@ class RecordStore:
                 "model": scorer.model,
                 "version": scorer.version,
             }
-            replaced = self._upsert_feedback(db, row.id, report.rank, values)
+            replaced = self._upsert_feedback(db, row.id, report.rank, values, grasp.pick_rate)
         return FeedbackResponse(
             request_id=report.request_id,
             rank=report.rank,
@@ -190,9 +191,12 @@ class RecordStore:
             scorer=scorer,
         )
 
-    def _upsert_feedback(self, db, request_pk: int, rank: int, values: dict) -> bool:
+    def _upsert_feedback(
+        self, db, request_pk: int, rank: int, values: dict, pick_rate: float | None
+    ) -> bool:
         """Store this grasp's report, replacing an earlier one, and count it in its hour (the
-        earlier one uncounted); True when one was there."""
+        earlier one uncounted), with the grasp's `pick_rate` where it had one; True when one
+        was there."""
         table = tables.feedback
         same = (table.c.request_pk == request_pk) & (table.c.rank == rank)
         key = {k: values[k] for k in tables.STATS_KEY}
@@ -210,9 +214,9 @@ class RecordStore:
         if earlier is not None:
             db.execute(update(table).where(same).values(**values))
             before = key | {"hour": _hour(earlier.created_at)}
-            _count(db, tables.hourly_stats, before, {earlier.outcome: -1})
+            _count(db, tables.hourly_stats, before, _counted(earlier.outcome, pick_rate, -1))
         now = key | {"hour": _hour(values["created_at"])}
-        _count(db, tables.hourly_stats, now, {values["outcome"]: 1})
+        _count(db, tables.hourly_stats, now, _counted(values["outcome"], pick_rate, 1))
         return earlier is not None
 
     def reports(self, request_id: str) -> dict[int, str]:
@@ -261,14 +265,22 @@ class RecordStore:
                 in_stats & (hourly.cell == cell),
                 in_latency & (latency.cell == cell),
             )
-        sums = [func.sum(hourly.requests)] + [func.sum(hourly[o]) for o in tables.OUTCOME_COLUMNS]
+        outcomes_at = 6 + len(tables.OUTCOME_COLUMNS)
+        sums = [
+            func.sum(hourly.requests),
+            *(func.sum(hourly[o]) for o in tables.OUTCOME_COLUMNS),
+            *(func.sum(hourly[name]) for name, _, _ in tables.RATED_COLUMNS),
+        ]
         counts = StatsInput()
         with self.engine.connect() as db:
             for row in db.execute(select(*key, *sums).where(in_stats).group_by(*key)):
                 k = tuple(row[:5])
                 counts.requests[k] = int(row[5])
-                outcomes = zip(tables.OUTCOME_COLUMNS, row[6:], strict=True)
+                outcomes = zip(tables.OUTCOME_COLUMNS, row[6:outcomes_at], strict=True)
                 counts.outcomes[k] = {o: int(n) for o, n in outcomes if n}
+                attempts, picked, expected = row[outcomes_at:]
+                if attempts:
+                    counts.rated[k] = (int(attempts), int(picked), float(expected))
             for *k, bucket, n in db.execute(
                 select(*latency_key, latency.bucket, func.sum(latency.requests))
                 .where(in_latency)
@@ -328,7 +340,20 @@ def _hour(t: float) -> int:
     return int(t // 3600)
 
 
-def _count(db, table, key: dict, increments: dict[str, int]) -> None:
+def _counted(outcome: str, pick_rate: float | None, sign: int) -> dict[str, float]:
+    """The hourly counts one report adds (sign 1) or takes back (-1): its outcome, and for an
+    attempt at a grasp with a pick rate, the rated attempt, its pick and the expected pick."""
+    counts: dict[str, float] = {outcome: sign}
+    if pick_rate is not None and outcome in ATTEMPTED:
+        counts |= {
+            "rated_attempts": sign,
+            "rated_picked": sign * (outcome == "picked"),
+            "expected_picks": sign * pick_rate,
+        }
+    return counts
+
+
+def _count(db, table, key: dict, increments: dict[str, float]) -> None:
     """Add `increments` to the counts of `table`'s row of `key`, made (zeros) if missing;
     another writer making it at the same moment is waited for, not overwritten."""
     same = and_(*(table.c[k] == v for k, v in key.items()))

@@ -26,6 +26,9 @@ class RecordedGrasp(BaseModel):
     contact_bin: Vector3
     angle_index: int | None = None
     width_m: float | None = None
+    pick_rate: float | None = Field(
+        default=None, description="the scorer's pick calibration at its score, when it had one"
+    )
 
 
 class RequestSummary(BaseModel):
@@ -53,7 +56,7 @@ class RequestSummary(BaseModel):
     images_note: str = Field("", description="why its images were not kept, if they were not")
 
 
-def recorded_grasp(rank: int, grasp: GraspPose) -> RecordedGrasp:
+def recorded_grasp(rank: int, grasp: GraspPose, pick_rate: float | None) -> RecordedGrasp:
     c = [round(float(v), 5) for v in grasp.contact_bin]
     return RecordedGrasp(
         rank=rank,
@@ -63,6 +66,7 @@ def recorded_grasp(rank: int, grasp: GraspPose) -> RecordedGrasp:
         contact_bin=Vector3(x=c[0], y=c[1], z=c[2]),
         angle_index=grasp.angle_index,
         width_m=None if grasp.width_m is None else round(grasp.width_m, 5),
+        pick_rate=pick_rate,
     )
 
 

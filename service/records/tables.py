@@ -51,6 +51,12 @@ STATS_KEY = ("cell", "end_effector", "scorer", "model", "version")
 """What the statistics are kept apart by (with the hour)."""
 OUTCOME_COLUMNS = ("picked", "dropped", "missed", "collision", "not_attempted")
 """hourly_stats' count of each pick outcome (service.api.schemas.PICK_OUTCOMES)."""
+RATED_COLUMNS = (
+    ("rated_attempts", Integer, "attempts at grasps that carried a pick rate"),
+    ("rated_picked", Integer, "of those, picked"),
+    ("expected_picks", Float, "the sum of their pick rates: the picks the calibration expected"),
+)
+"""hourly_stats' counts of attempts whose grasp had a pick rate, to read it against."""
 
 
 def _scorer_columns() -> list[Column]:
@@ -75,6 +81,10 @@ hourly_stats = Table(
     *_key_columns(),
     Column("requests", Integer, nullable=False, doc="answered requests this scorer ran in"),
     *(Column(o, Integer, nullable=False, doc=f"reports: {o}") for o in OUTCOME_COLUMNS),
+    *(
+        Column(name, kind, nullable=False, server_default="0", doc=doc)
+        for name, kind, doc in RATED_COLUMNS
+    ),
     UniqueConstraint("hour", *STATS_KEY, name="uq_hourly_stats_key"),
     Index("ix_hourly_stats_cell_hour", "cell", "hour"),
 )

@@ -115,7 +115,12 @@ class Answered:
             created_at=self.at,
             interface=self.interface,
             latency_ms=round(self.latency_ms, 1),
-            grasps=[recorded_grasp(rank, g) for rank, g in enumerate(trace.grasps, start=1)],
+            grasps=[
+                recorded_grasp(rank, g, None if sent.pick_rate is None else sent.pick_rate.rate)
+                for rank, (g, sent) in enumerate(
+                    zip(trace.grasps, response.grasps, strict=True), start=1
+                )
+            ],
             bin=response.bin,
             bin_size_m=tuple(float(v) for v in trace.bin_size_m),
             T_world_bin=[[round(float(v), 6) for v in row] for row in trace.T_world_bin],
