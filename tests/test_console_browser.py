@@ -109,6 +109,8 @@ def test_feedback_from_the_page_and_the_api_is_in_the_statistics(start_servers, 
     assert page.title() == f"Request {odd_id} · graspd console"
     page.wait_for_selector("#cloud[data-ready='1']", timeout=30_000)
     row = page.locator("#grasps tr[data-rank='1']")
+    rate = answer.grasps[0].pick_rate.rate  # the shipped cards carry pick calibrations
+    assert row.locator("td").nth(3).text_content() == f"{rate * 100:.0f} %"
     row.locator("select").select_option("dropped")
     row.locator("button").click()
     page.wait_for_selector("#feedback-status[data-result='refused']")
@@ -122,6 +124,8 @@ def test_feedback_from_the_page_and_the_api_is_in_the_statistics(start_servers, 
     reports = [int(t) for t in page.locator("table.stats td.reports").all_text_contents()]
     picked = [int(t) for t in page.locator("table.stats td.picked").all_text_contents()]
     assert sum(reports) == 2 and sum(picked) == 1
+    checks = " ".join(page.locator("table.stats td.pick-rates").all_text_contents())
+    assert checks.count("expected") == len({g.end_effector for g in answer.grasps[:2]}), checks
     _shot(page, "stats")
     assert page.errors == []
 
