@@ -185,6 +185,7 @@ def test_graspd_eval_picks_judges_a_running_servers_grasps(
     port = server.http_port if transport == "http" else server.grpc_port
     out = tmp_path / "picks"
     argv = ["picks", "--data", str(tiny_dataset), "--url", f"{transport}://127.0.0.1:{port}"]
+    argv += ["--effector", "suction", "gripper", "both"]
     assert main([*argv, "--splits", "test1", "--out", str(out)]) == 0
     report = json.loads((out / "picks.json").read_text())
     # the server's defaults: the suction network, the gripper hybrid (see ServerSettings)
@@ -197,6 +198,14 @@ def test_graspd_eval_picks_judges_a_running_servers_grasps(
         assert summary["scenes"] == 1 and summary["refused"] == 0
         assert summary["top1_success"] in (0.0, 1.0)
     assert "top-1 success" in (out / "picks.md").read_text()
+    (both,) = report["results"]["both"]["test1"]["scenes"]  # a cell holding both tools
+    assert both["scorer"] == "model + hybrid" and len(both["verdicts"]) == 5
+    rates = [v["pick_rate"] for v in both["verdicts"]]
+    assert rates == sorted(rates, reverse=True)  # the answer's order across the two
+    for v in both["verdicts"]:  # each judged as the same grasp asked of its tool alone
+        (scene,) = report["results"][v["end_effector"]]["test1"]["scenes"]
+        alone = [w for w in scene["verdicts"] if w["T_world_tool"] == v["T_world_tool"]]
+        assert [w["success"] for w in alone] == [v["success"]]
 
 
 @pytest.mark.slow

@@ -20,7 +20,6 @@ from training.cli.workers import add_workers_option
 from training.data.dataset import EVAL_SPLITS, SPLIT_NAMES, dataset_end_effectors
 from training.data.labelled_scene import LABEL_MODES
 from training.eval.calibrate import CALIBRATION_SPLITS
-from training.eval.clearing import TOOLS as CLEARING_TOOLS
 from training.eval.evaluate import (
     Method,
     baseline_method,
@@ -29,6 +28,7 @@ from training.eval.evaluate import (
     hybrid_method,
     run_method,
 )
+from training.eval.picks import TOOLS
 from training.eval.precision_report import write_report
 from training.gcn.train_config import GripperLabels
 
@@ -271,7 +271,13 @@ def _picks_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", type=Path, required=True, help="dataset folder (manifest.json)")
     _add_server_option(p)
     p.add_argument("--splits", nargs="+", choices=sorted(EVAL_SPLITS), default=sorted(SPLIT_NAMES))
-    _add_effector_option(p, list(END_EFFECTORS))
+    _add_effector_option(
+        p,
+        list(END_EFFECTORS),
+        "end effectors to judge; both: a cell holding both, judged on the answer's first five "
+        "grasps over both (its ranking across end effectors under test)",
+        TOOLS,
+    )
     p.add_argument("--scenes", type=int, help="the first N scenes of each split (default all)")
     p.add_argument("--out", type=Path, default=Path("eval-picks"), help="report folder")
     p.set_defaults(run=_run_picks)
@@ -366,7 +372,7 @@ def _clear_parser(sub: argparse._SubParsersAction) -> None:
         p,
         ["suction"],
         "the cell's tool: one end effector, or both (the answer's top-1 over both)",
-        CLEARING_TOOLS,
+        TOOLS,
     )
     p.add_argument(
         "--bin-size",

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from service.api.schemas import END_EFFECTORS
 from service.core.errors import GraspdError
 from service.grasping.model_card import ModelCard, find_cards
 from service.grasping.pick_calibration import PickCalibration, ScoreBlock
@@ -86,7 +87,7 @@ def calibrations_from_report(
     fitted = {}
     for effector, by_split in report["results"].items():
         scenes = by_split.get(split, {}).get("scenes")
-        if not scenes:
+        if effector not in END_EFFECTORS or not scenes:  # "both": two scorers in one answer
             continue
         served = {(r.get("scorer"), r.get("version")) for r in scenes if "scorer" in r}
         if len(served) != 1:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.api.schemas import END_EFFECTORS, AvoidRegion, DetectOptions
+from service.api.schemas import AvoidRegion, DetectOptions
 from service.client import ClientError, GraspdClient, load_request
 from service.core.scene import Scene, write_scene
 from service.grasping.detector import pose_matrix
@@ -28,13 +28,11 @@ from training.data.generate import (
     render_settled,
 )
 from training.eval.pick_judge import CAUSES, JudgeRules, judge_grasp
+from training.eval.picks import effectors_of
 from training.progress import Progress
 from training.sim.physics import PhysicsConfig, drop
 from training.sim.truth import SceneTruth
 
-TOOLS = (*END_EFFECTORS, "both")
-"""What a clearing cell holds: one end effector, or both (it executes the answer's top-1 over
-both, whichever end effector that is)."""
 MAX_FAILURES_IN_A_ROW = 5
 """A bin counts as given up after this many failed attempts in a row (the issue's rule)."""
 CLEARING_SEED_CODE = 100
@@ -69,7 +67,7 @@ def _ask(client: GraspdClient, scene: Scene, tool: str, avoid: list[AvoidRegion]
     """The server's best grasp for `tool` (TOOLS) of the rendered scene outside `avoid`, or
     why there is none: a cause of the pick judge's and the server's error or warnings."""
     write_scene(folder, scene)
-    wanted = _effectors_of(tool)
+    wanted = effectors_of(tool)
     options = DetectOptions(end_effectors=wanted, top_k=1, frames=["world"], avoid=avoid)
     try:
         response = client.detect(load_request(folder, options))
@@ -162,7 +160,7 @@ def clear_bin(
                 )
     cleared = sum(a["success"] for a in attempts)
     effectors = generator.end_effectors
-    payloads = [getattr(effectors, e).max_payload_kg for e in _effectors_of(tool)]
+    payloads = [getattr(effectors, e).max_payload_kg for e in effectors_of(tool)]
     return {
         "seed": seed,
         "parts": len(drawn.parts),
@@ -171,10 +169,6 @@ def clear_bin(
         "attempts": attempts,
         "left_in_bin": [p.name for p in remaining],
     }
-
-
-def _effectors_of(tool: str) -> list[str]:
-    return list(END_EFFECTORS) if tool == "both" else [tool]
 
 
 def summarize(bins: list[dict]) -> dict:

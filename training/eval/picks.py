@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
-from service.api.schemas import DetectOptions
+from service.api.schemas import END_EFFECTORS, DetectOptions
 from service.client import ClientError, GraspdClient, load_request
 from service.core.config import EndEffectorConfig
 from service.core.geometry import invert
@@ -30,39 +30,51 @@ from training.sim.truth import SceneTruth
 
 TOP_K = 5
 """Grasps judged per end effector and scene."""
+TOOLS = (*END_EFFECTORS, "both")
+"""What a cell holds: one end effector, or both (it takes the answer's grasps over both in
+their rank order, whichever end effector each is)."""
+
+
+def effectors_of(tool: str) -> list[str]:
+    """The end effectors a cell holding `tool` (TOOLS) asks for."""
+    return list(END_EFFECTORS) if tool == "both" else [tool]
 
 
 def judge_scene(
     client: GraspdClient,
     folder: Path,
-    effector: str,
+    tool: str,
     end_effectors: EndEffectorConfig,
     rules: JudgeRules,
 ) -> dict:
-    """One scene, one end effector: the server's top-5 grasps judged, or why it refused."""
-    options = DetectOptions(end_effectors=[effector], top_k=TOP_K, frames=["world"])
+    """One scene, one tool (TOOLS): the server's top-5 grasps for it judged (for both, the
+    first five of the answer over both end effectors, each by its own), or why it refused."""
+    wanted = effectors_of(tool)
+    options = DetectOptions(end_effectors=wanted, top_k=TOP_K, frames=["world"])
     try:
         response = client.detect(load_request(folder, options))
     except ClientError as exc:
         return {"scene": folder.name, "refused": exc.kind.value, "message": exc.message}
     truth = SceneTruth.from_folder(folder)
     verdicts = []
-    for g in [g for g in response.grasps if g.end_effector == effector][:TOP_K]:
+    for g in [g for g in response.grasps if g.end_effector in wanted][:TOP_K]:
         T_world_tool = pose_matrix(g.poses.world)
-        verdict = judge_grasp(truth, effector, T_world_tool, g.width_m, end_effectors, rules)
+        verdict = judge_grasp(truth, g.end_effector, T_world_tool, g.width_m, end_effectors, rules)
         verdicts.append(
             {
                 **verdict.__dict__,
                 "score": g.score,
+                "end_effector": g.end_effector,
+                "pick_rate": None if g.pick_rate is None else g.pick_rate.rate,
                 "T_world_tool": T_world_tool.round(6).tolist(),
                 "width_m": g.width_m,
             }
         )
-    scorer = response.scorers.get(effector)
+    scorers = [response.scorers[e] for e in wanted if e in response.scorers]
     return {
         "scene": folder.name,
-        "scorer": None if scorer is None else scorer.scorer,
-        "version": None if scorer is None else scorer.version,
+        "scorer": " + ".join(s.scorer for s in scorers) or None,
+        "version": " + ".join(s.version for s in scorers) or None,
         "warnings": response.warnings,
         "verdicts": verdicts,
     }
@@ -181,7 +193,8 @@ def worst_cases_sheet(report: dict, data: Path, effector: str) -> Image.Image | 
         v = scene["verdicts"][0]
         truth = SceneTruth.from_folder(folder)
         T_bin_tool = invert(truth.T_world_bin) @ np.asarray(v["T_world_tool"])
-        pose = GraspPose(effector, v["score"], T_bin_tool, T_bin_tool[:3, 3], 0, v["width_m"])
+        by = v.get("end_effector", effector)
+        pose = GraspPose(by, v["score"], T_bin_tool, T_bin_tool[:3, 3], 0, v["width_m"])
         view = load_scene(folder).views[0]
         image = draw_grasps(view, truth.T_world_bin, truth.bin_size_m, [pose])
         uv, _ = project(view, np.asarray(v["T_world_tool"])[None, :3, 3])
