@@ -14,7 +14,7 @@ from pydantic import ValidationError
 
 from service.api.schemas import DetectOptions
 from service.client import GraspdClient, load_request
-from service.grasping.model_card import find_cards, load_card
+from service.grasping.model_card import ModelCardError, find_cards, load_card
 from service.grasping.pick_calibration import PickCalibration, ScoreBlock
 from training.cli.graspd_eval import main as graspd_eval
 from training.eval.calibrate import fit_blocks
@@ -70,6 +70,21 @@ def test_a_card_refuses_a_rate_that_falls_or_blocks_out_of_order():
         calibration((0.1, 0.3, 10, 5), (0.5, 0.8, 10, 4))
     with pytest.raises(ValidationError, match="order"):
         calibration((0.1, 0.6, 10, 5), (0.5, 0.8, 10, 6))
+    with pytest.raises(ValidationError, match="picked 11 of 10"):
+        calibration((0.1, 0.3, 10, 11))
+    with pytest.raises(ValidationError, match="below score_min"):
+        calibration((0.3, 0.1, 10, 5))
+
+
+def test_a_card_with_a_broken_calibration_is_refused_at_loading(tmp_path):
+    """A hand-edited card whose rates cannot be is refused with the file and the field named,
+    before the server starts, never in the middle of a request."""
+    models = copy_models(tmp_path / "models", keep_calibration=True)
+    card = json.loads((models / "suction.json").read_text())
+    card["pick_calibration"]["model"]["blocks"][0]["picked"] = 1000
+    (models / "suction.json").write_text(json.dumps(card))
+    with pytest.raises(ModelCardError, match=r"suction.json.*pick_calibration.*picked 1000"):
+        load_card(models / "suction.json")
 
 
 def copy_models(folder: Path, keep_calibration: bool = False) -> Path:

@@ -29,6 +29,14 @@ class ScoreBlock(_Strict):
     grasps: int = Field(ge=1)
     picked: int = Field(ge=0)
 
+    @model_validator(mode="after")
+    def _consistent(self) -> ScoreBlock:
+        if self.score_max < self.score_min:
+            raise ValueError(f"score_max {self.score_max} is below score_min {self.score_min}")
+        if self.picked > self.grasps:
+            raise ValueError(f"picked {self.picked} of {self.grasps} grasps")
+        return self
+
     @property
     def rate(self) -> float:
         return self.picked / self.grasps
