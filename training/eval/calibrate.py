@@ -18,7 +18,7 @@ from service.grasping.pick_calibration import PickCalibration, ScoreBlock
 
 MIN_BLOCK_GRASPS = 30
 """Judged grasps per score block at least: a rate near 0.85 then has a 95 % interval of about
-±0.13, and 270 grasps (54 scenes, 5 each) give up to nine blocks."""
+0.68-0.94, and 270 grasps (54 scenes, 5 each) give up to nine blocks."""
 CALIBRATION_SPLITS = ("val", "train")
 """Splits a calibration may be fitted on; Test 1 / Test 2 are touched only for final figures."""
 JUDGE = "the pick judge of training.eval.pick_judge, lift in MuJoCo"
@@ -135,10 +135,8 @@ def write_calibrations(
                 f"{effector}: the grasps were scored by network version {version}, but "
                 f"{models} has {have}: calibrate the network that answered"
             )
-        updated = card.model_copy(
-            update={"pick_calibration": {**card.pick_calibration, scorer: calibration}}
-        )
-        ModelCard.model_validate(updated.model_dump())
+        calibrations = {**card.pick_calibration, scorer: calibration}
+        updated = ModelCard.model_validate({**card.model_dump(), "pick_calibration": calibrations})
         path = models / f"{card.name}.json"
         path.write_text(updated.model_dump_json(indent=2) + "\n")
         written.append(updated)
