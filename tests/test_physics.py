@@ -3,6 +3,7 @@
 import numpy as np
 
 from service.core.geometry import make_transform
+from training.data.generate import SET_CODES, split_of
 from training.sim.parts import catalogue, part_set
 from training.sim.physics import drop, settle_in_place
 
@@ -14,11 +15,21 @@ def test_catalogue_has_the_paper_sized_sets_with_distinct_shapes():
     assert len(sets["known"]) >= 37 and len(sets["novel"]) >= 15
     names = [p.name for s in sets.values() for p in s]
     assert len(names) == len(set(names))
-    families_known = {p.family for p in sets["known"]}
-    assert not families_known & {p.family for p in sets["novel"]}
+    families = {name: {p.family for p in parts} for name, parts in sets.items()}
+    assert not families["known"] & families["novel"]
+    assert len(sets["calibration"]) >= 12  # families in neither: it measures unseen parts
+    assert not families["calibration"] & (families["known"] | families["novel"])
     sizes = [max(p.extent_m) for s in sets.values() for p in s]
     assert min(sizes) <= 0.025 and max(sizes) >= 0.2  # from a washer to a 20 cm profile
     assert all(p.mass_kg > 0 for s in sets.values() for p in s)
+
+
+def test_each_part_set_has_its_splits():
+    splits = split_of("known", 100, 0, test_fraction=0.2, validation_fraction=0.1)
+    assert (splits.count("test1"), splits.count("val"), splits.count("train")) == (20, 10, 70)
+    assert split_of("novel", 5, 0, 0.2, 0.1) == ["test2"] * 5
+    assert split_of("calibration", 5, 0, 0.2, 0.1) == ["calibration"] * 5
+    assert set(SET_CODES) == set(catalogue())
 
 
 def test_dropped_parts_come_to_rest_inside_the_bin():

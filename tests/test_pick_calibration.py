@@ -98,7 +98,7 @@ def copy_models(folder: Path, keep_calibration: bool = False) -> Path:
     return folder
 
 
-def picks_report(version: str, scorer: str = "model", splits: tuple = ("val",)) -> dict:
+def picks_report(version: str, scorer: str = "model", splits: tuple = ("calibration",)) -> dict:
     """A picks.json as graspd-eval picks writes it: 80 judged suction grasps, those scored
     above 0.4 picked."""
     rng = np.random.default_rng(0)
@@ -121,19 +121,19 @@ def test_calibrate_writes_the_map_into_the_card_of_the_network_that_answered(tmp
     models = copy_models(tmp_path / "models")
     version = load_card(models / "suction.json").onnx.sha256[:12]
     picks = tmp_path / "picks.json"
-    picks.write_text(json.dumps(picks_report(version, splits=("val", "test1"))))
+    picks.write_text(json.dumps(picks_report(version, splits=("calibration", "test1"))))
     args = ["calibrate", "--picks", str(picks), "--models", str(models)]
     assert graspd_eval([*args, "--held-out", "test1"]) == 0
     card = load_card(models / "suction.json")
     fitted = card.pick_calibration["model"]
-    assert fitted.grasps == 80 and fitted.scenes == 16 and fitted.split == "val"
+    assert fitted.grasps == 80 and fitted.scenes == 16 and fitted.split == "calibration"
     assert [b.rate for b in fitted.blocks] == [0.0, 1.0]  # each block of 30 grasps or more
     assert fitted.blocks[0].score_max <= 0.4 < fitted.blocks[1].score_min
     assert load_card(models / "gripper.json").pick_calibration == {}
     out = capsys.readouterr().out
     assert f"suction (network {version}, scorer model)" in out
     assert "| rate [95 %] | test1 |" in out and "| 0.0% of 31 |" in out, out
-    assert graspd_eval([*args, "--held-out", "val"]) == 2
+    assert graspd_eval([*args, "--held-out", "calibration"]) == 2
     assert "the split fitted on is not held out" in capsys.readouterr().err
 
     picks.write_text(json.dumps(picks_report("0123456789ab")))

@@ -142,15 +142,20 @@ def build_parser() -> argparse.ArgumentParser:
         "generate",
         help="simulate and annotate scenes",
         description="Generate annotated scenes into DIR/scenes and record them in "
-        "DIR/manifest.json. Known-part scenes are split 80/20 into train and test1 by seed; "
-        "novel-part scenes are test2. Interrupted runs resume where they stopped; the same "
-        "seed gives identical files. The paper's sizes: --scenes 540 --parts known, then "
-        "--scenes 100 --parts novel into the same DIR.",
+        "DIR/manifest.json. Known-part scenes are split into train, val and test1 by seed; "
+        "novel-part scenes are test2; calibration-part scenes (other families, for the pick "
+        "rates of `graspd-eval calibrate`) are the calibration split. Interrupted runs "
+        "resume where they stopped; the same seed gives identical files. The paper's sizes: "
+        "--scenes 540 --parts known, then --scenes 100 --parts novel into the same DIR "
+        "(and --scenes 100 --parts calibration for the pick rates).",
     )
     gen.add_argument("--out", type=Path, required=True, help="dataset folder")
     gen.add_argument("--scenes", type=int, required=True, help="number of scenes of this set")
     gen.add_argument(
-        "--parts", choices=["known", "novel"], default="known", help="part set (default known)"
+        "--parts",
+        choices=["known", "novel", "calibration"],
+        default="known",
+        help="part set (default known)",
     )
     gen.add_argument("--seed", type=int, default=0, help="base seed of the set (default 0)")
     add_workers_option(gen, "generating")

@@ -296,7 +296,9 @@ def _calibrate_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "calibrate",
         help="the served networks' scores as measured pick rates, written into their cards",
-        description="Read a graspd-eval picks report (OUT/picks.json) of the validation split, "
+        description="Read a graspd-eval picks report (OUT/picks.json) of the calibration split "
+        "(parts of families neither trained on nor tested; graspd-data generate --parts "
+        "calibration), "
         "fit for each end effector a network scored a monotone map from raw score to the share "
         "of judged grasps that picked, and write it into that network's model card in MODELS "
         "under the scorer that ran (model or hybrid). A server loading those cards ranks grasps "
@@ -308,8 +310,9 @@ def _calibrate_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--split",
         choices=list(CALIBRATION_SPLITS),
-        default="val",
-        help="the split to fit on (Test 1 and Test 2 are kept for the final figures)",
+        default=CALIBRATION_SPLITS[0],
+        help="the split to fit on (val and train hold the parts the networks learnt: their "
+        "rates are optimistic for other parts; Test 1 and Test 2 are kept for the final figures)",
     )
     p.add_argument(
         "--held-out",

@@ -14,7 +14,11 @@ MANIFEST_FILE = "manifest.json"
 """A dataset folder's record of its scenes, seeds, splits and generator settings."""
 SPLIT_NAMES = {"test1": "Test 1 (known parts)", "test2": "Test 2 (novel parts)"}
 """The test splits, by name, and what people call them (the paper's Test 1 and Test 2)."""
-EVAL_SPLITS = {"val": "validation (known parts, kept from training)", **SPLIT_NAMES}
+EVAL_SPLITS = {
+    "val": "validation (known parts, kept from training)",
+    "calibration": "calibration (parts of other families, for pick rates)",
+    **SPLIT_NAMES,
+}
 """Every split a method may be scored on: validation for choices, the tests for figures."""
 
 

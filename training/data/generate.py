@@ -51,7 +51,9 @@ from training.sim.render import (
 )
 from training.sim.truth import TRUTH_FILE
 
-SET_CODES = {"known": 1, "novel": 2}
+SET_CODES = {"known": 1, "novel": 2, "calibration": 3}
+WHOLE_SET_SPLITS = {"novel": "test2", "calibration": "calibration"}
+"""Part sets whose every scene is one split (the known parts' are split by `split_of`)."""
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -291,9 +293,10 @@ def split_of(
     parts: str, count: int, base_seed: int, test_fraction: float, validation_fraction: float
 ) -> list[str]:
     """Test 1 = a seeded test_fraction of the known-part scenes, validation the next
-    validation_fraction of them, the rest train; Test 2 = all novel ones."""
-    if parts == "novel":
-        return ["test2"] * count
+    validation_fraction of them, the rest train; Test 2 = all novel ones; the calibration
+    parts' scenes are all the calibration split."""
+    if parts in WHOLE_SET_SPLITS:
+        return [WHOLE_SET_SPLITS[parts]] * count
     order = np.random.default_rng([base_seed, 0]).permutation(count)
     splits = ["train"] * count
     n_test = round(test_fraction * count)

@@ -1,9 +1,11 @@
-"""`graspd-eval calibrate`: each served network's raw scores turned into measured pick rates.
-Reads the judged grasps of a `graspd-eval picks` report (the validation split: Test 1 and
-Test 2 are kept for the final figures), fits a monotone step map per end effector (pooled
-adjacent violators, then blocks too small to give a rate merged into a neighbour), and writes
-it into the model card of the network that scored them, under the scorer that ran (`model` or
-`hybrid`). The service then ranks an answer's grasps of both end effectors on one scale."""
+"""`graspd-eval calibrate`: each served network's raw scores turned into measured pick rates. Reads
+the judged grasps of a `graspd-eval picks` report (the calibration split, scenes of parts of
+families neither trained on nor tested, so that the rates are what a cell of parts the networks
+never saw can expect; Test 1 and Test 2 are kept for the final figures), fits a monotone step
+map per end effector (pooled adjacent violators, then blocks too small to give a rate merged
+into a neighbour), and writes it into the model card of the network that scored them, under the
+scorer that ran (`model` or `hybrid`). The service then ranks an answer's grasps of both end
+effectors on one scale."""
 
 from __future__ import annotations
 
@@ -19,8 +21,9 @@ from service.grasping.pick_calibration import PickCalibration, ScoreBlock
 MIN_BLOCK_GRASPS = 30
 """Judged grasps per score block at least: a rate near 0.85 then has a 95 % interval of about
 0.68-0.94, and 270 grasps (54 scenes, 5 each) give up to nine blocks."""
-CALIBRATION_SPLITS = ("val", "train")
-"""Splits a calibration may be fitted on; Test 1 / Test 2 are touched only for final figures."""
+CALIBRATION_SPLITS = ("calibration", "val", "train")
+"""Splits a calibration may be fitted on, the first the default; Test 1 / Test 2 are touched
+only for final figures."""
 JUDGE = "the pick judge of training.eval.pick_judge, lift in MuJoCo"
 
 

@@ -4,7 +4,9 @@ One description serves physics (each primitive is a MuJoCo geom, so concave part
 compounds of convex pieces) and rendering (each primitive becomes a triangle mesh). Part
 frames: origin near the centre of the part, metres. "known" parts train and test the models
 (the paper's 37 references); "novel" parts, of other shape families or proportions, only test
-generalization (its 15+ never-seen references).
+generalization (its 15+ never-seen references); "calibration" parts, of families in neither,
+only measure the pick rates the service promises for parts it has never seen (so that Test 2
+stays a test of them).
 """
 
 from __future__ import annotations
@@ -359,6 +361,133 @@ def shackle(d: float, inner_w: float, inner_l: float) -> tuple[Primitive, ...]:
     )
 
 
+def hinge(leaf: float, width: float, t: float, knuckle_r: float, open_rad: float):
+    """A butt hinge opened to `open_rad` from flat: two leaves on a knuckle along y."""
+    tilt = (np.pi - open_rad) / 2
+    leaves = tuple(
+        Primitive(
+            "box",
+            (leaf / 2, width / 2, t / 2),
+            (
+                side * (knuckle_r + leaf / 2) * np.cos(tilt),
+                0.0,
+                (knuckle_r + leaf / 2) * np.sin(tilt),
+            ),
+            quat_about("y", -side * tilt),
+        )
+        for side in (-1.0, 1.0)
+    )
+    return (*leaves, Primitive("cylinder", (knuckle_r, width / 2), quat=quat_about("x", np.pi / 2)))
+
+
+def u_handle(span: float, height: float, d: float) -> tuple[Primitive, ...]:
+    """A bar handle: a grip along x on two legs."""
+    r = d / 2
+    legs = tuple(
+        Primitive("capsule", (r, height / 2), (side * span / 2, 0.0, height / 2))
+        for side in (-1.0, 1.0)
+    )
+    grip = Primitive("capsule", (r, span / 2), (0.0, 0.0, height), quat_about("y", np.pi / 2))
+    return (*legs, grip)
+
+
+def caster(wheel_d: float, wheel_w: float, t: float) -> tuple[Primitive, ...]:
+    """A castor: a wheel (axle along y) in a fork under a top plate."""
+    r = wheel_d / 2
+    wheel = Primitive("cylinder", (r, wheel_w / 2), quat=quat_about("x", np.pi / 2))
+    cheeks = tuple(
+        Primitive("box", (0.35 * r, t / 2, 0.75 * r), (0.0, side * (wheel_w / 2 + t), 0.3 * r))
+        for side in (-1.0, 1.0)
+    )
+    plate = Primitive("box", (0.7 * r, wheel_w / 2 + 1.5 * t, t / 2), (0.0, 0.0, 1.05 * r + t / 2))
+    return (wheel, *cheeks, plate)
+
+
+def pipe_clamp(d: float, t: float, width: float, tab: float) -> tuple[Primitive, ...]:
+    """A half-round pipe clamp with a flat tab each side."""
+    half = tuple(p for p in ring(d + 2 * t, d, width, segments=16) if p.pos[1] >= -1e-9)
+    up = Rotation.from_euler("x", np.pi / 2)  # the ring's axis from z to y: the arch stands up
+
+    def stood_up(p: Primitive) -> Primitive:
+        turned = (up * Rotation.from_quat(p.quat, scalar_first=True)).as_quat(scalar_first=True)
+        return Primitive(p.kind, p.size, tuple(up.apply(p.pos).tolist()), tuple(turned.tolist()))
+
+    spun = tuple(stood_up(p) for p in half)
+    tabs = tuple(
+        Primitive("box", (tab / 2, width / 2, t / 2), (side * (d / 2 + t + tab / 2), 0.0, t / 2))
+        for side in (-1.0, 1.0)
+    )
+    return (*spun, *tabs)
+
+
+def dumbbell(ball_r: float, bar_r: float, bar_l: float) -> tuple[Primitive, ...]:
+    return (
+        Primitive("cylinder", (bar_r, bar_l / 2), quat=quat_about("y", np.pi / 2)),
+        *(Primitive("sphere", (ball_r,), (side * bar_l / 2, 0.0, 0.0)) for side in (-1.0, 1.0)),
+    )
+
+
+def square_frame(outer: float, bar: float, t: float) -> tuple[Primitive, ...]:
+    """A flat square frame of four bars."""
+    c = outer / 2 - bar / 2
+    return (
+        *(Primitive("box", (outer / 2, bar / 2, t / 2), (0.0, s * c, 0.0)) for s in (-1.0, 1.0)),
+        *(Primitive("box", (bar / 2, c - bar / 2, t / 2), (s * c, 0.0, 0.0)) for s in (-1.0, 1.0)),
+    )
+
+
+def jack(arm: float, d: float) -> tuple[Primitive, ...]:
+    """Three crossed round bars, one along each axis."""
+    r = d / 2
+    return (
+        Primitive("capsule", (r, arm / 2 - r), quat=quat_about("y", np.pi / 2)),
+        Primitive("capsule", (r, arm / 2 - r), quat=quat_about("x", np.pi / 2)),
+        Primitive("capsule", (r, arm / 2 - r)),
+    )
+
+
+def lid(d: float, t: float, rim_h: float, rim_t: float) -> tuple[Primitive, ...]:
+    """A round lid: a disc with a rim standing round its edge."""
+    rim = tuple(
+        Primitive(p.kind, p.size, (p.pos[0], p.pos[1], rim_h / 2), p.quat)
+        for p in ring(d, d - 2 * rim_t, rim_h, segments=16)
+    )
+    return (Primitive("cylinder", (d / 2 - rim_t, t / 2), (0.0, 0.0, t / 2)), *rim)
+
+
+def square_tube(side: float, wall: float, length: float) -> tuple[Primitive, ...]:
+    """A square hollow section along x."""
+    c = side / 2 - wall / 2
+    return (
+        *(
+            Primitive("box", (length / 2, side / 2, wall / 2), (0.0, 0.0, s * c))
+            for s in (-1.0, 1.0)
+        ),
+        *(
+            Primitive("box", (length / 2, wall / 2, c - wall / 2), (0.0, s * c, 0.0))
+            for s in (-1.0, 1.0)
+        ),
+    )
+
+
+def battery(lx: float, ly: float, lz: float, terminal_r: float) -> tuple[Primitive, ...]:
+    """A block battery with two round terminals on top."""
+    return (
+        Primitive("box", (lx / 2, ly / 2, lz / 2), (0.0, 0.0, lz / 2)),
+        *(
+            Primitive("cylinder", (terminal_r, terminal_r), (s * lx / 4, 0.0, lz + terminal_r))
+            for s in (-1.0, 1.0)
+        ),
+    )
+
+
+def clevis_pin(d: float, length: float, head_d: float, head_t: float) -> tuple[Primitive, ...]:
+    return (
+        Primitive("cylinder", (d / 2, length / 2), (0.0, 0.0, head_t + length / 2)),
+        Primitive("cylinder", (head_d / 2, head_t / 2), (0.0, 0.0, head_t / 2)),
+    )
+
+
 def _part(name, family, prims, density, color, texture=0.0) -> Part:
     """A part whose frame origin is the centre of its bounding box."""
     lo, hi = _bounds(tuple(prims))
@@ -383,7 +512,7 @@ ORANGE, WHITE, BLACK, YELLOW = (0.9, 0.5, 0.1), (0.9, 0.9, 0.88), (0.1, 0.1, 0.1
 
 @cache
 def catalogue() -> dict[str, tuple[Part, ...]]:
-    """The two part sets, by name: "known" (37) and "novel" (15)."""
+    """The three part sets, by name: "known" (37), "novel" (15) and "calibration" (12)."""
     mm = 0.001
     known = (
         _part("box-cube-40", "box", box(40 * mm, 40 * mm, 40 * mm), PLASTIC, RED),
@@ -532,11 +661,40 @@ def catalogue() -> dict[str, tuple[Part, ...]]:
         _part("shackle-12", "shackle", shackle(12 * mm, 30 * mm, 50 * mm), STEEL, GOLD),
         _part("knob-star-60", "star-knob", star_knob(60 * mm, 5, 20 * mm), PLASTIC, RED),
     )
-    return {"known": known, "novel": novel}
+    calibration = (
+        _part("hinge-60", "hinge", hinge(30 * mm, 60 * mm, 2.5 * mm, 4 * mm, 2.4), STEEL, ZINC),
+        _part("handle-U-120", "handle", u_handle(120 * mm, 40 * mm, 10 * mm), ALUMINIUM, DARK),
+        _part("caster-50", "caster", caster(50 * mm, 20 * mm, 3 * mm), RUBBER, GREY),
+        _part(
+            "clamp-pipe-40",
+            "pipe-clamp",
+            pipe_clamp(40 * mm, 3 * mm, 20 * mm, 18 * mm),
+            STEEL,
+            GREY,
+        ),
+        _part("dumbbell-90", "dumbbell", dumbbell(14 * mm, 5 * mm, 90 * mm), STEEL, BLACK),
+        _part("frame-square-90", "frame", square_frame(90 * mm, 12 * mm, 8 * mm), PLASTIC, BLUE),
+        _part("jack-60", "jack", jack(60 * mm, 12 * mm), PLASTIC, ORANGE),
+        _part("lid-round-100", "lid", lid(100 * mm, 4 * mm, 18 * mm, 3 * mm), PLASTIC, WHITE, 0.05),
+        _part("bar-hex-150", "bar-hex", hexagon(22 * mm, 150 * mm), ALUMINIUM, ZINC),
+        _part(
+            "tube-square-120", "tube-square", square_tube(30 * mm, 2.5 * mm, 120 * mm), STEEL, DARK
+        ),
+        _part(
+            "battery-70",
+            "battery",
+            battery(70 * mm, 45 * mm, 50 * mm, 6 * mm),
+            PLASTIC,
+            YELLOW,
+            0.1,
+        ),
+        _part("pin-clevis-70", "pin", clevis_pin(12 * mm, 70 * mm, 20 * mm, 4 * mm), BRASS, GOLD),
+    )
+    return {"known": known, "novel": novel, "calibration": calibration}
 
 
 def part_set(name: str) -> tuple[Part, ...]:
-    """The parts of set `name` ("known" or "novel")."""
+    """The parts of set `name` ("known", "novel" or "calibration")."""
     sets = catalogue()
     if name not in sets:
         raise ValueError(f"unknown part set {name!r}: expected one of {sorted(sets)}")

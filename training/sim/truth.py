@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from service.core.scene import SCENE_FILE
-from training.sim.parts import Part, part_set
+from training.sim.parts import Part, catalogue
 from training.sim.render import BinGeometry, SurfaceProbe, settled_scene_meshes
 
 TRUTH_FILE = "truth.json"
@@ -50,7 +50,7 @@ class SceneTruth:
         """A graspd-data scene: truth.json and the reference in scene.json."""
         truth = json.loads((folder / TRUTH_FILE).read_text())
         reference = json.loads((folder / SCENE_FILE).read_text())["reference"]
-        by_name = {p.name: p for s in ("known", "novel") for p in part_set(s)}
+        by_name = {p.name: p for s in catalogue().values() for p in s}
         return cls(
             parts=[by_name[n] for n in truth["parts"]],
             T_bin_parts=np.asarray(truth["T_bin_parts"], dtype=float),
