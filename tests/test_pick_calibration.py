@@ -14,6 +14,7 @@ from pydantic import ValidationError
 
 from service.api.schemas import DetectOptions
 from service.client import GraspdClient, load_request
+from service.core.proportion import wilson
 from service.grasping.model_card import ModelCardError, find_cards, load_card
 from service.grasping.pick_calibration import PickCalibration, ScoreBlock
 from training.cli.graspd_eval import main as graspd_eval
@@ -56,6 +57,21 @@ def test_fit_keeps_equal_scores_in_one_block_and_pools_backwards():
     assert [(b.score_min, b.score_max, b.grasps, b.picked) for b in blocks] == [(0.2, 0.9, 5, 2)]
     with pytest.raises(Exception, match="no judged grasps"):
         fit_blocks(np.array([]), np.array([], bool), 1)
+
+
+def test_a_block_fitted_on_two_part_sets_serves_the_spread_between_them():
+    scores = np.linspace(0.1, 0.9, 40)
+    sets = np.array(["val", "calibration"] * 20)
+    picked = np.where(sets == "val", scores > 0.6, scores > 0.2)  # calibration parts pick more
+    (block,) = fit_blocks(scores, picked, 40, sets)
+    assert block.part_sets["val"].model_dump() == {"grasps": 20, "picked": 7}
+    assert block.part_sets["calibration"].model_dump() == {"grasps": 20, "picked": 18}
+    assert block.spread95 == (wilson(7, 20)[0], wilson(18, 20)[1])
+    low, high = block.interval95
+    assert block.spread95[0] < low and high < block.spread95[1]  # wider than sampling alone
+    assert fit_blocks(scores, picked, 40)[0].part_sets == {}
+    with pytest.raises(ValidationError, match="do not add up"):
+        ScoreBlock.model_validate({**block.model_dump(), "picked": 22})
 
 
 def test_a_score_takes_the_block_at_or_below_it():
@@ -121,20 +137,22 @@ def test_calibrate_writes_the_map_into_the_card_of_the_network_that_answered(tmp
     models = copy_models(tmp_path / "models")
     version = load_card(models / "suction.json").onnx.sha256[:12]
     picks = tmp_path / "picks.json"
-    picks.write_text(json.dumps(picks_report(version, splits=("calibration", "test1"))))
+    picks.write_text(json.dumps(picks_report(version, splits=("val", "calibration", "test1"))))
     args = ["calibrate", "--picks", str(picks), "--models", str(models)]
     assert graspd_eval([*args, "--held-out", "test1"]) == 0
     card = load_card(models / "suction.json")
     fitted = card.pick_calibration["model"]
-    assert fitted.grasps == 80 and fitted.scenes == 16 and fitted.split == "calibration"
+    assert fitted.grasps == 160 and fitted.scenes == 32 and fitted.split == "val + calibration"
+    assert fitted.blocks[0].part_sets["val"].grasps == fitted.blocks[0].grasps / 2
     assert [b.rate for b in fitted.blocks] == [0.0, 1.0]  # each block of 30 grasps or more
     assert fitted.blocks[0].score_max <= 0.4 < fitted.blocks[1].score_min
     assert load_card(models / "gripper.json").pick_calibration == {}
     out = capsys.readouterr().out
     assert f"suction (network {version}, scorer model)" in out
-    assert "| rate [95 %] | test1 |" in out and "| 0.0% of 31 |" in out, out
+    assert "| served: low to high | val | calibration | test1 |" in out, out
+    assert "| 62 | 0 | 0.0% [0.00, 0.06] | 0.00 to 0.11 | 0.0% of 31 |" in out, out
     assert graspd_eval([*args, "--held-out", "calibration"]) == 2
-    assert "the split fitted on is not held out" in capsys.readouterr().err
+    assert "a split fitted on is not held out" in capsys.readouterr().err
 
     picks.write_text(json.dumps(picks_report("0123456789ab")))
     assert graspd_eval(["calibrate", "--picks", str(picks), "--models", str(models)]) == 2

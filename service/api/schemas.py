@@ -188,7 +188,9 @@ class Poses(_Message):
 
 class PickRate(_Message):
     """How often grasps scored like this one picked when measured (the scorer's pick
-    calibration): the rate, its 95 % Wilson interval and the judged grasps it rests on."""
+    calibration): the rate, where it may lie (`low`-`high`: the lowest and highest bound of the
+    95 % Wilson intervals of all those grasps and of each part set among them, so parts
+    unlike the training set's widen it) and the judged grasps it rests on."""
 
     rate: float = Field(ge=0, le=1)
     low: float = Field(ge=0, le=1)

@@ -602,8 +602,8 @@ def pick_rates(calibration: PickCalibration | None, scores: list[float]) -> list
     return [
         PickRate(
             rate=round(b.rate, 4),
-            low=round(b.interval95[0], 4),
-            high=round(b.interval95[1], 4),
+            low=round(b.spread95[0], 4),
+            high=round(b.spread95[1], 4),
             grasps=b.grasps,
         )
         for b in blocks

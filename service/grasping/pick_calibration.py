@@ -22,6 +22,13 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+class PartSetCount(_Strict):
+    """A block's judged grasps of one part set (a dataset split), and how many picked."""
+
+    grasps: int = Field(ge=1)
+    picked: int = Field(ge=0)
+
+
 class ScoreBlock(_Strict):
     """Judged grasps whose raw scores lay in [score_min, score_max], and how many picked."""
 
@@ -29,6 +36,11 @@ class ScoreBlock(_Strict):
     score_max: float = Field(ge=0, le=1)
     grasps: int = Field(ge=1)
     picked: int = Field(ge=0)
+    part_sets: dict[str, PartSetCount] = Field(
+        default_factory=dict,
+        description="the same grasps by the part set (split) they came from, when several "
+        "were fitted together: their rates differ more than sampling explains",
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> ScoreBlock:
@@ -36,6 +48,14 @@ class ScoreBlock(_Strict):
             raise ValueError(f"score_max {self.score_max} is below score_min {self.score_min}")
         if self.picked > self.grasps:
             raise ValueError(f"picked {self.picked} of {self.grasps} grasps")
+        counts = list(self.part_sets.values())
+        if counts and (
+            sum(c.grasps for c in counts) != self.grasps
+            or sum(c.picked for c in counts) != self.picked
+        ):
+            raise ValueError("part_sets: their grasps and picks do not add up to the block's")
+        if any(c.picked > c.grasps for c in counts):
+            raise ValueError("part_sets: more picks than grasps")
         return self
 
     @property
@@ -47,6 +67,15 @@ class ScoreBlock(_Strict):
         interval = wilson(self.picked, self.grasps)
         assert interval is not None  # grasps >= 1
         return interval
+
+    @property
+    def spread95(self) -> tuple[float, float]:
+        """The lowest and highest bound of the 95 % Wilson intervals of the block and of each
+        of its part sets: where the rate may lie for parts like any of those measured."""
+        intervals = [self.interval95] + [
+            wilson(c.picked, c.grasps) for c in self.part_sets.values()
+        ]
+        return min(i[0] for i in intervals), max(i[1] for i in intervals)
 
 
 class PickCalibration(_Strict):
