@@ -59,19 +59,25 @@ def test_fit_keeps_equal_scores_in_one_block_and_pools_backwards():
         fit_blocks(np.array([]), np.array([], bool), 1)
 
 
-def test_a_block_fitted_on_two_part_sets_serves_the_spread_between_them():
-    scores = np.linspace(0.1, 0.9, 40)
-    sets = np.array(["val", "calibration"] * 20)
-    picked = np.where(sets == "val", scores > 0.6, scores > 0.2)  # calibration parts pick more
-    (block,) = fit_blocks(scores, picked, 40, sets)
-    assert block.part_sets["val"].model_dump() == {"grasps": 20, "picked": 7}
-    assert block.part_sets["calibration"].model_dump() == {"grasps": 20, "picked": 18}
-    assert block.spread95 == (wilson(7, 20)[0], wilson(18, 20)[1])
+def test_a_block_serves_the_spread_of_the_other_part_sets_in_its_range():
+    block = ScoreBlock(
+        score_min=0.2,
+        score_max=0.6,
+        grasps=40,
+        picked=36,
+        other_part_sets={
+            "calibration": {"grasps": 20, "picked": 10},
+            "other": {"grasps": 50, "picked": 49},
+        },
+    )
+    assert block.rate == 0.9  # the fitted part set's, which ranks the grasp
     low, high = block.interval95
-    assert block.spread95[0] < low and high < block.spread95[1]  # wider than sampling alone
-    assert fit_blocks(scores, picked, 40)[0].part_sets == {}
-    with pytest.raises(ValidationError, match="do not add up"):
-        ScoreBlock.model_validate({**block.model_dump(), "picked": 22})
+    assert block.spread95 == (wilson(10, 20)[0], wilson(49, 50)[1])
+    assert block.spread95[0] < low and high < block.spread95[1]
+    with pytest.raises(ValidationError, match="picked 3 of 2"):
+        ScoreBlock.model_validate(
+            {**block.model_dump(), "other_part_sets": {"x": {"grasps": 2, "picked": 3}}}
+        )
 
 
 def test_a_score_takes_the_block_at_or_below_it():
@@ -114,7 +120,7 @@ def copy_models(folder: Path, keep_calibration: bool = False) -> Path:
     return folder
 
 
-def picks_report(version: str, scorer: str = "model", splits: tuple = ("calibration",)) -> dict:
+def picks_report(version: str, scorer: str = "model", splits: tuple = ("val",)) -> dict:
     """A picks.json as graspd-eval picks writes it: 80 judged suction grasps, those scored
     above 0.4 picked."""
     rng = np.random.default_rng(0)
@@ -142,17 +148,18 @@ def test_calibrate_writes_the_map_into_the_card_of_the_network_that_answered(tmp
     assert graspd_eval([*args, "--held-out", "test1"]) == 0
     card = load_card(models / "suction.json")
     fitted = card.pick_calibration["model"]
-    assert fitted.grasps == 160 and fitted.scenes == 32 and fitted.split == "val + calibration"
-    assert fitted.blocks[0].part_sets["val"].grasps == fitted.blocks[0].grasps / 2
+    assert fitted.grasps == 80 and fitted.scenes == 16 and fitted.split == "val"
+    others = [b.other_part_sets["calibration"].model_dump() for b in fitted.blocks]
+    assert others == [{"grasps": 31, "picked": 0}, {"grasps": 49, "picked": 49}]
     assert [b.rate for b in fitted.blocks] == [0.0, 1.0]  # each block of 30 grasps or more
     assert fitted.blocks[0].score_max <= 0.4 < fitted.blocks[1].score_min
     assert load_card(models / "gripper.json").pick_calibration == {}
     out = capsys.readouterr().out
     assert f"suction (network {version}, scorer model)" in out
-    assert "| served: low to high | val | calibration | test1 |" in out, out
-    assert "| 62 | 0 | 0.0% [0.00, 0.06] | 0.00 to 0.11 | 0.0% of 31 |" in out, out
+    assert "| served: low to high | calibration | test1 |" in out, out
+    assert "| 31 | 0 | 0.0% [0.00, 0.11] | 0.00 to 0.11 | 0.0% of 31 |" in out, out
     assert graspd_eval([*args, "--held-out", "calibration"]) == 2
-    assert "a split fitted on is not held out" in capsys.readouterr().err
+    assert "a split read into the fit is not held out" in capsys.readouterr().err
 
     picks.write_text(json.dumps(picks_report("0123456789ab")))
     assert graspd_eval(["calibrate", "--picks", str(picks), "--models", str(models)]) == 2

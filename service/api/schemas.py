@@ -189,8 +189,8 @@ class Poses(_Message):
 class PickRate(_Message):
     """How often grasps scored like this one picked when measured (the scorer's pick
     calibration): the rate, where it may lie (`low`-`high`: the lowest and highest bound of the
-    95 % Wilson intervals of all those grasps and of each part set among them, so parts
-    unlike the training set's widen it) and the judged grasps it rests on."""
+    95 % Wilson intervals of those grasps and of grasps scored alike on other part sets, so
+    parts unlike the training set's widen it) and the judged grasps it rests on."""
 
     rate: float = Field(ge=0, le=1)
     low: float = Field(ge=0, le=1)

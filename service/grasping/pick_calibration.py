@@ -23,10 +23,17 @@ class _Strict(BaseModel):
 
 
 class PartSetCount(_Strict):
-    """A block's judged grasps of one part set (a dataset split), and how many picked."""
+    """Judged grasps of another part set (a dataset split) in a block's score range, and how
+    many picked."""
 
     grasps: int = Field(ge=1)
     picked: int = Field(ge=0)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> PartSetCount:
+        if self.picked > self.grasps:
+            raise ValueError(f"picked {self.picked} of {self.grasps} grasps")
+        return self
 
 
 class ScoreBlock(_Strict):
@@ -36,10 +43,10 @@ class ScoreBlock(_Strict):
     score_max: float = Field(ge=0, le=1)
     grasps: int = Field(ge=1)
     picked: int = Field(ge=0)
-    part_sets: dict[str, PartSetCount] = Field(
+    other_part_sets: dict[str, PartSetCount] = Field(
         default_factory=dict,
-        description="the same grasps by the part set (split) they came from, when several "
-        "were fitted together: their rates differ more than sampling explains",
+        description="grasps of other part sets (splits, not fitted on) scored in this "
+        "block's range: how far its rate moved for other parts",
     )
 
     @model_validator(mode="after")
@@ -48,14 +55,6 @@ class ScoreBlock(_Strict):
             raise ValueError(f"score_max {self.score_max} is below score_min {self.score_min}")
         if self.picked > self.grasps:
             raise ValueError(f"picked {self.picked} of {self.grasps} grasps")
-        counts = list(self.part_sets.values())
-        if counts and (
-            sum(c.grasps for c in counts) != self.grasps
-            or sum(c.picked for c in counts) != self.picked
-        ):
-            raise ValueError("part_sets: their grasps and picks do not add up to the block's")
-        if any(c.picked > c.grasps for c in counts):
-            raise ValueError("part_sets: more picks than grasps")
         return self
 
     @property
@@ -71,10 +70,9 @@ class ScoreBlock(_Strict):
     @property
     def spread95(self) -> tuple[float, float]:
         """The lowest and highest bound of the 95 % Wilson intervals of the block and of each
-        of its part sets: where the rate may lie for parts like any of those measured."""
-        intervals = [self.interval95] + [
-            wilson(c.picked, c.grasps) for c in self.part_sets.values()
-        ]
+        other part set in its range: where the rate may lie for parts like any of those."""
+        others = self.other_part_sets.values()
+        intervals = [self.interval95] + [wilson(c.picked, c.grasps) for c in others]
         return min(i[0] for i in intervals), max(i[1] for i in intervals)
 
 
@@ -114,7 +112,9 @@ class PickCalibration(_Strict):
 
     def describe(self) -> str:
         """One line for the answer's scorer info."""
+        others = sorted({name for b in self.blocks for name in b.other_part_sets})
         return (
             f"pick rate measured on {self.grasps} judged grasps (the top {self.top_k} of "
             f"{self.scenes} {self.split} scenes; {self.judge}), {len(self.blocks)} score blocks"
+            + (f"; low-high also spans the {', '.join(others)} parts" if others else "")
         )

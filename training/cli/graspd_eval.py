@@ -19,7 +19,7 @@ from service.core.errors import EXIT_REFUSED, GraspdError
 from training.cli.workers import add_workers_option
 from training.data.dataset import EVAL_SPLITS, SPLIT_NAMES, dataset_end_effectors
 from training.data.labelled_scene import LABEL_MODES
-from training.eval.calibrate import CALIBRATION_SPLITS, DEFAULT_CALIBRATION_SPLITS
+from training.eval.calibrate import CALIBRATION_SPLITS, OTHER_PART_SETS
 from training.eval.evaluate import (
     Method,
     baseline_method,
@@ -296,25 +296,30 @@ def _calibrate_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "calibrate",
         help="the served networks' scores as measured pick rates, written into their cards",
-        description="Read a graspd-eval picks report (OUT/picks.json) of the val split (known "
-        "parts) and the calibration split (parts of families neither trained on nor tested; "
-        "graspd-data generate --parts calibration), fit on them together, for each end "
-        "effector a network scored, a monotone map from raw score to the share "
+        description="Read a graspd-eval picks report (OUT/picks.json) of the validation split, "
+        "fit for each end effector a network scored a monotone map from raw score to the share "
         "of judged grasps that picked, and write it into that network's model card in MODELS "
-        "under the scorer that ran (model or hybrid). A server loading those cards ranks grasps "
-        "of both end effectors by pick rate and returns each grasp's rate with its interval.",
+        "under the scorer that ran (model or hybrid). Each score block also counts the grasps "
+        "of other part sets in its range (the calibration split: parts of families neither "
+        "trained on nor tested, graspd-data generate --parts calibration), which widen the "
+        "served low-high but not the rate. A server loading those cards ranks grasps of both "
+        "end effectors by pick rate and returns each grasp's rate with where it may lie.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--picks", type=Path, required=True, help="picks.json of graspd-eval picks")
     p.add_argument("--models", type=Path, required=True, help="folder of the cards to update")
     p.add_argument(
         "--split",
-        nargs="+",
         choices=list(CALIBRATION_SPLITS),
-        default=list(DEFAULT_CALIBRATION_SPLITS),
-        help="the splits to fit on, together (val and train hold the parts the networks "
-        "learnt, calibration parts of other families; Test 1 and Test 2 are kept for the final "
-        "figures)",
+        default="val",
+        help="the split to fit on (Test 1 and Test 2 are kept for the final figures)",
+    )
+    p.add_argument(
+        "--other-parts",
+        nargs="*",
+        choices=list(CALIBRATION_SPLITS),
+        default=list(OTHER_PART_SETS),
+        help="splits of other part sets read into the fitted blocks (those the report holds)",
     )
     p.add_argument(
         "--held-out",
@@ -338,18 +343,17 @@ def _run_calibrate(args: argparse.Namespace) -> int:
         report = json.loads(args.picks.read_text())
     except (OSError, ValueError) as exc:
         raise GraspdError(f"--picks {args.picks}: not a readable picks report ({exc})") from None
-    fitted = calibrations_from_report(report, args.split)
+    for split in {args.split, *args.other_parts} & set(args.held_out):
+        raise GraspdError(f"--held-out {split}: a split read into the fit is not held out")
+    fitted = calibrations_from_report(report, args.split, args.other_parts)
     if not fitted:
         raise GraspdError(
-            f"--picks {args.picks}: no {' / '.join(args.split)} scenes scored by a network "
-            "(model or hybrid): nothing to calibrate"
+            f"--picks {args.picks}: no {args.split} scenes scored by a network (model or "
+            "hybrid): nothing to calibrate"
         )
-    for split in set(args.split) & set(args.held_out):
-        raise GraspdError(f"--held-out {split}: a split fitted on is not held out")
     cards = write_calibrations(fitted, args.models)
-    shown = [*(args.split if len(args.split) > 1 else []), *args.held_out]
     held = {
-        effector: held_out(report, effector, calibration, shown)
+        effector: held_out(report, effector, calibration, [*args.other_parts, *args.held_out])
         for effector, (_, _, calibration) in fitted.items()
     }
     print(markdown(fitted, held))

@@ -1,11 +1,12 @@
 """`graspd-eval calibrate`: each served network's raw scores turned into measured pick rates. Reads
-the judged grasps of a `graspd-eval picks` report (by default the val split's known parts and
-the calibration split's parts of families neither trained on nor tested, together: one part
-set's rates do not hold for another; Test 1 and Test 2 are kept for the final figures), fits a
-monotone step map per end effector (pooled adjacent violators, then blocks too small to give a
-rate merged into a neighbour), and writes it into the model card of the network that scored
-them, under the scorer that ran (`model` or `hybrid`). The service then ranks an answer's grasps
-of both end effectors on one scale."""
+the judged grasps of a `graspd-eval picks` report (the validation split: Test 1 and Test 2 are
+kept for the final figures), fits a monotone step map per end effector (pooled adjacent
+violators, then blocks too small to give a rate merged into a neighbour), counts in each block
+the grasps of other part sets scored in its range (the calibration split's parts of families
+neither trained on nor tested: one part set's rates do not hold for another, so the service
+serves the spread), and writes it into the model card of the network that scored them, under the
+scorer that ran (`model` or `hybrid`). The service then ranks an answer's grasps of both end
+effectors on one scale."""
 
 from __future__ import annotations
 
@@ -21,27 +22,25 @@ from service.grasping.pick_calibration import PartSetCount, PickCalibration, Sco
 MIN_BLOCK_GRASPS = 30
 """Judged grasps per score block at least: a rate near 0.85 then has a 95 % interval of about
 0.68-0.94, and 270 grasps (54 scenes, 5 each) give up to nine blocks."""
-CALIBRATION_SPLITS = ("calibration", "val", "train")
-"""Splits a calibration may be fitted on, alone or together; Test 1 / Test 2 are touched only
-for final figures."""
-DEFAULT_CALIBRATION_SPLITS = ("val", "calibration")
-"""Known parts and parts of other families: one part set's rates do not hold for another (the
-shipped networks' differ by up to 20 points between the two), so the fit sees both."""
+CALIBRATION_SPLITS = ("val", "train", "calibration")
+"""Splits a calibration may be fitted on, or read into its blocks as other part sets; Test 1 /
+Test 2 are touched only for final figures."""
+OTHER_PART_SETS = ("calibration",)
+"""Read into the fitted blocks by default: the calibration split's parts of other families.
+Their rates widen each grasp's served low-high; they do not move its rate, which ranks the two
+end effectors (fitted on them, the cup's rates rose with those light parts and a two-tool cell
+cleared 9-25 points fewer of the known and novel parts)."""
 JUDGE = "the pick judge of training.eval.pick_judge, lift in MuJoCo"
 
 
-def fit_blocks(
-    scores: np.ndarray, picked: np.ndarray, min_grasps: int, part_sets: np.ndarray | None = None
-) -> list[ScoreBlock]:
+def fit_blocks(scores: np.ndarray, picked: np.ndarray, min_grasps: int) -> list[ScoreBlock]:
     """Score blocks in rising score whose pick rates rise, each of at least `min_grasps` of
     the (N,) grasps (all in one block when N < min_grasps); `picked`: (N,) bool. Equal scores
-    always share a block. With `part_sets` ((N,) the split of each grasp), each block also
-    counts its grasps per part set."""
+    always share a block."""
     if len(scores) == 0:
         raise GraspdError("no judged grasps to calibrate on")
     order = np.argsort(scores, kind="stable")
     s, y = scores[order], picked[order].astype(float)
-    sets = None if part_sets is None else np.asarray(part_sets)[order]
     blocks: list[list[int]] = []  # [first, last] indices into s, inclusive
     for value in np.unique(s):
         where = np.flatnonzero(s == value)
@@ -74,74 +73,86 @@ def fit_blocks(
         else:
             merge(i - 1)
 
-    def by_set(b: list[int]) -> dict[str, PartSetCount]:
-        if sets is None:
-            return {}
-        names, held = sets[b[0] : b[1] + 1], y[b[0] : b[1] + 1]
-        return {
-            str(n): PartSetCount(grasps=int((names == n).sum()), picked=int(held[names == n].sum()))
-            for n in np.unique(names)
-        }
-
     return [
         ScoreBlock(
             score_min=float(s[b[0]]),
             score_max=float(s[b[1]]),
             grasps=size(b),
             picked=int(y[b[0] : b[1] + 1].sum()),
-            part_sets=by_set(b),
         )
         for b in blocks
     ]
 
 
 def calibrations_from_report(
-    report: dict, splits: list[str], min_grasps: int = MIN_BLOCK_GRASPS
+    report: dict, split: str, others: list[str], min_grasps: int = MIN_BLOCK_GRASPS
 ) -> dict[str, tuple[str, str, PickCalibration]]:
     """Per end effector served by a network in the picks `report`: (scorer, ONNX version,
-    its calibration on the scenes of `splits` together)."""
-    for split in splits:
-        if split not in CALIBRATION_SPLITS:
+    its calibration on `split`, each block also counting the grasps of the `others` splits
+    (other part sets) whose scores fall in it)."""
+    for name in (split, *others):
+        if name not in CALIBRATION_SPLITS:
             raise GraspdError(
-                f"--split {split}: calibrate on {', '.join(CALIBRATION_SPLITS)}; Test 1 and "
-                "Test 2 are kept for the final figures"
+                f"{name}: calibrate on {', '.join(CALIBRATION_SPLITS)}; Test 1 and Test 2 "
+                "are kept for the final figures"
             )
+    if split in others:
+        raise GraspdError(f"--other-parts {split}: the split fitted on is not another part set")
     fitted = {}
     for effector, by_split in report["results"].items():
-        present = [s for s in splits if by_split.get(s, {}).get("scenes")]
-        scenes = [(split, r) for split in present for r in by_split[split]["scenes"]]
+        scenes = by_split.get(split, {}).get("scenes")
         if effector not in END_EFFECTORS or not scenes:  # "both": two scorers in one answer
             continue
-        served = {(r.get("scorer"), r.get("version")) for _, r in scenes if "scorer" in r}
+        served = {
+            (r.get("scorer"), r.get("version"))
+            for name in (split, *others)
+            for r in by_split.get(name, {}).get("scenes", [])
+            if "scorer" in r
+        }
         if len(served) != 1:
             raise GraspdError(
-                f"{effector} {' + '.join(splits)}: the scenes were answered by "
+                f"{effector} {' + '.join((split, *others))}: the scenes were answered by "
                 f"{len(served)} scorers {sorted(map(str, served))}, expected one"
             )
         ((scorer, version),) = served
         if scorer not in ("model", "hybrid"):
             continue
-        verdicts = [(split, v) for split, r in scenes for v in r.get("verdicts", [])]
+        verdicts = [v for r in scenes for v in r.get("verdicts", [])]
         blocks = fit_blocks(
-            np.array([v["score"] for _, v in verdicts]),
-            np.array([v["success"] for _, v in verdicts]),
+            np.array([v["score"] for v in verdicts]),
+            np.array([v["success"] for v in verdicts]),
             min_grasps,
-            np.array([split for split, _ in verdicts]) if len(present) > 1 else None,
         )
-        fitted[effector] = (
-            scorer,
-            version,
-            PickCalibration(
-                split=" + ".join(present),
-                scenes=len(scenes),
-                top_k=report["top_k"],
-                min_block_grasps=min_grasps,
-                blocks=blocks,
-                code_version=report.get("code_version", "unknown"),
-                judge=JUDGE,
-            ),
+        calibration = PickCalibration(
+            split=split,
+            scenes=len(scenes),
+            top_k=report["top_k"],
+            min_block_grasps=min_grasps,
+            blocks=blocks,
+            code_version=report.get("code_version", "unknown"),
+            judge=JUDGE,
         )
+        read = with_other_part_sets(blocks, held_out(report, effector, calibration, others))
+        fitted[effector] = (scorer, version, calibration.model_copy(update={"blocks": read}))
     return fitted
+
+
+def with_other_part_sets(
+    blocks: list[ScoreBlock], counts: dict[str, list[tuple[int, int]]]
+) -> list[ScoreBlock]:
+    """The blocks with, per other part set of `counts` (held_out's), its grasps in each."""
+    return [
+        block.model_copy(
+            update={
+                "other_part_sets": {
+                    name: PartSetCount(grasps=per_block[i][0], picked=per_block[i][1])
+                    for name, per_block in counts.items()
+                    if per_block[i][0]
+                }
+            }
+        )
+        for i, block in enumerate(blocks)
+    ]
 
 
 def write_calibrations(
