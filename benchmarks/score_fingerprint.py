@@ -6,7 +6,7 @@ change behaviour:
 
     python benchmarks/score_fingerprint.py [--models models]
 
-The normals and the bin pose are not fingerprinted: multi-threaded FFT and ICP make them differ
+The normals and the bin pose are not fingerprinted: the multi-threaded ICP makes them differ
 run to run in the last bits (about 1e-13 and 1e-16), which the float32 network input rounds
 away.
 """

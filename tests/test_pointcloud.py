@@ -3,6 +3,7 @@
 import numpy as np
 
 from service.perception.pointcloud import (
+    ball_sums,
     estimate_normals,
     orient_normals,
     statistical_outlier_mask,
@@ -35,6 +36,20 @@ def test_normals_of_a_tilted_plane_and_a_sphere():
     n = estimate_normals(sphere, 0.05, viewpoints=sphere * 2)
     radial = sphere / 0.3
     assert np.median(np.degrees(np.arccos(np.clip(np.sum(n * radial, 1), -1, 1)))) < 3.0
+
+
+def test_ball_sums_add_every_occupied_cell_within_the_ball():
+    """Against the sum over all pairs of cells, on a grid with cells at its edges."""
+    rng = np.random.default_rng(3)
+    dims, r = np.array([12, 9, 7]), 3
+    linear = rng.choice(int(np.prod(dims)), 300, replace=False)
+    cells = np.unravel_index(linear, dims)
+    values = rng.normal(size=(300, 4))
+    ijk = np.stack(cells, axis=1)
+    within = ((ijk[:, None, :] - ijk[None, :, :]) ** 2).sum(axis=2) <= r * r
+    np.testing.assert_allclose(ball_sums(values, cells, dims, r), within @ values, atol=1e-12)
+    alone = ball_sums(np.ones((1, 1)), (np.array([0]), np.array([0]), np.array([0])), dims, r)
+    assert alone.tolist() == [[1.0]]
 
 
 def test_normals_face_their_viewpoint():

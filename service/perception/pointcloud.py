@@ -9,7 +9,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import open3d as o3d
-import scipy.fft
 from scipy.spatial import cKDTree
 
 MAX_NORMAL_GRID_CELLS = 4_000_000
@@ -96,8 +95,8 @@ def estimate_normals(
     """(N, 3) unit normals from the covariance of all points within `radius_m`.
 
     The neighbourhood of a point is every point in the `cell_m` grid cells whose centres lie
-    within `radius_m` of its own cell's centre: the moments of each cell are summed over a
-    ball of cells with one FFT convolution, so the cost does not grow with the radius (a
+    within `radius_m` of its own cell's centre: the moments of each cell are summed over that
+    ball of cells (`ball_sums`), so the cost grows with the occupied cells, not the points (a
     direct radius search at 2 mm density and 5 cm takes seconds). Clouds too large for
     MAX_NORMAL_GRID_CELLS get coarser cells. Normals face `viewpoints`
     ((3,) or (N, 3)), i.e. out of the surface towards the camera that saw it; else +z.
@@ -118,24 +117,9 @@ def estimate_normals(
     x, y, z = rel.T
     channels = [np.ones_like(x), x, y, z, x * x, x * y, x * z, y * y, y * z, z * z]
     per_cell = np.stack(
-        [np.bincount(inverse, weights=c, minlength=len(occupied)) for c in channels], axis=0
+        [np.bincount(inverse, weights=c, minlength=len(occupied)) for c in channels], axis=1
     )
-
-    # Sum them over a ball of cells: FFT convolution on a padded dense grid.
-    shape = tuple(int(d) + 2 * r_cells for d in dims)
-    grid = np.zeros((10, *shape))
-    index = np.unravel_index(occupied, dims)
-    padded = tuple(i + r_cells for i in index)
-    grid[(slice(None), *padded)] = per_cell
-    offsets = np.arange(-r_cells, r_cells + 1)
-    ox, oy, oz = np.meshgrid(offsets, offsets, offsets, indexing="ij")
-    ball = (ox**2 + oy**2 + oz**2 <= r_cells**2).astype(float)
-    kernel = np.zeros(shape)
-    kernel[np.ix_(offsets % shape[0], offsets % shape[1], offsets % shape[2])] = ball
-    kernel_f = scipy.fft.rfftn(kernel, workers=-1)
-    grid_f = scipy.fft.rfftn(grid, axes=(1, 2, 3), workers=-1)
-    summed = scipy.fft.irfftn(grid_f * kernel_f, s=shape, axes=(1, 2, 3), workers=-1)
-    m = summed[(slice(None), *padded)]
+    m = ball_sums(per_cell, np.unravel_index(occupied, dims), dims, r_cells).T
 
     n = np.maximum(m[0], 1.0)
     mean = m[1:4] / n
@@ -150,6 +134,35 @@ def estimate_normals(
     _, vectors = np.linalg.eigh(cov)
     normals = vectors[:, :, 0][inverse]
     return orient_normals(points, normals, viewpoints)
+
+
+def ball_sums(
+    values: np.ndarray, cells: tuple[np.ndarray, ...], dims: np.ndarray, r: int
+) -> np.ndarray:
+    """(K, C) for each of K occupied grid cells, the sum of the (K, C) `values` of every
+    occupied cell within a ball of `r` cells around it (centre to centre, the boundary in).
+
+    `cells`: three (K,) index arrays into a grid of shape `dims`, each cell once. The values
+    are laid on a dense grid and summed up each column (z); a ball is then, for each of its
+    (dx, dy) columns, the difference of two running sums, read only at the occupied cells:
+    about 2 pi r^2 look-ups per cell, and memory of one grid of C channels."""
+    shape = (int(dims[0]) + 2 * r, int(dims[1]) + 2 * r, int(dims[2]) + 2 * r + 1)
+    grid = np.zeros((*shape, values.shape[1]))
+    centre = np.ravel_multi_index((cells[0] + r, cells[1] + r, cells[2] + r + 1), shape)
+    flat = grid.reshape(-1, values.shape[1])
+    flat[centre] = values
+    np.cumsum(grid, axis=2, out=grid)  # running sums up each column, from an empty cell
+    offsets = np.arange(-r, r + 1)
+    dx, dy = (d.ravel() for d in np.meshgrid(offsets, offsets, indexing="ij"))
+    inside = dx**2 + dy**2 <= r * r
+    dx, dy = dx[inside], dy[inside]
+    half = np.floor(np.sqrt(r * r - dx**2 - dy**2) + 1e-9).astype(np.int64)
+    column = (dx * shape[1] + dy) * shape[2]
+    total = np.zeros_like(values, dtype=np.float64)
+    for top, bottom in zip(column + half, column - half - 1, strict=True):
+        total += flat[centre + top]
+        total -= flat[centre + bottom]
+    return total
 
 
 def orient_normals(
