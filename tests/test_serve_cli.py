@@ -67,6 +67,10 @@ def test_detect_cli_over_http_and_grpc(serve_process, realdata, tmp_path):
         capture_output=True, text=True, check=True,
     ).stdout  # fmt: skip
     assert "rank effector" in table and "suction" in table and "gripper" in table
+    first = table.splitlines()[2].split()  # rank 1: the shipped cards' pick rate, its range
+    rate, spread = first[3], first[4]
+    low, high = (int(v) for v in spread.strip("()").split("-"))
+    assert rate.endswith("%") and low <= int(rate[:-1]) <= high, table
     picture = tmp_path / "grasps.png"
     out = subprocess.run(
         [BIN / "graspd", "detect", str(realdata / "arc-suction"), "--url",

@@ -328,6 +328,11 @@ def _run_feedback(args: argparse.Namespace) -> int:
     return 0
 
 
+def _rate_text(rate) -> str:
+    """A pick rate and where it may lie, in percent: `93% (88-98)`."""
+    return f"{rate.rate:.0%} ({rate.low * 100:.0f}-{rate.high * 100:.0f})"
+
+
 def _grasp_table(response) -> str:
     lines = [
         f"request {response.request_id}: {len(response.grasps)} grasps, "
@@ -336,17 +341,18 @@ def _grasp_table(response) -> str:
             f"{e} by {s.scorer}" + (f" {s.model}" if s.model else "")
             for e, s in response.scorers.items()
         ),
-        f"{'rank':>4} {'effector':8} {'score':>6} {'picks':>5}  {'x':>7} {'y':>7} {'z':>7}  "
-        f"{'qx':>7} {'qy':>7} {'qz':>7} {'qw':>7}  {'angle':>5} {'width':>6}   (world frame, m)",
+        f"{'rank':>4} {'effector':8} {'score':>6} {'picks (low-high)':>16}  "
+        f"{'x':>7} {'y':>7} {'z':>7}  {'qx':>7} {'qy':>7} {'qz':>7} {'qw':>7}  "
+        f"{'angle':>5} {'width':>6}   (world frame, m)",
     ]
     for g in response.grasps:
         pose = g.poses.world or g.poses.bin or g.poses.camera
         p, q = pose.position, pose.orientation
         angle = "" if g.angle_index is None else f"{g.angle_index:5d}"
         width = "" if g.width_m is None else f"{g.width_m:6.3f}"
-        rate = "" if g.pick_rate is None else f"{g.pick_rate.rate:5.0%}"
+        rate = "" if g.pick_rate is None else _rate_text(g.pick_rate)
         lines.append(
-            f"{g.rank:4d} {g.end_effector:8} {g.score:6.3f} {rate:>5}  "
+            f"{g.rank:4d} {g.end_effector:8} {g.score:6.3f} {rate:>16}  "
             f"{p.x:7.3f} {p.y:7.3f} {p.z:7.3f}  "
             f"{q.x:7.3f} {q.y:7.3f} {q.z:7.3f} {q.w:7.3f}  {angle:>5} {width:>6}"
         )
