@@ -1,9 +1,10 @@
 """Pick calibration: a scorer's raw score turned into the share of grasps scored like it that
-picked when measured (`graspd-eval calibrate`, on judged grasps through the running service of
-scenes of parts from families the networks never saw, the `calibration` split). The suction
-network's probability and the gripper hybrid's product are on different scales; their pick rates
-are on one, so an answer holding both end effectors can rank them against each other. Kept in
-the model card of the network it was measured for."""
+picked when measured (`graspd-eval calibrate`, on the validation split's judged grasps through
+the running service; the same score ranges read on parts of other families, the calibration
+split, say how far that share moves for other parts). The suction network's probability and the
+gripper hybrid's product are on different scales; their pick rates are on one, so an answer
+holding both end effectors can rank them against each other. Kept in the model card of the
+network it was measured for."""
 
 from __future__ import annotations
 

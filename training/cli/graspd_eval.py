@@ -343,8 +343,9 @@ def _run_calibrate(args: argparse.Namespace) -> int:
         report = json.loads(args.picks.read_text())
     except (OSError, ValueError) as exc:
         raise GraspdError(f"--picks {args.picks}: not a readable picks report ({exc})") from None
-    for split in {args.split, *args.other_parts} & set(args.held_out):
-        raise GraspdError(f"--held-out {split}: a split read into the fit is not held out")
+    read_in = sorted({args.split, *args.other_parts} & set(args.held_out))
+    if read_in:
+        raise GraspdError(f"--held-out {read_in[0]}: a split read into the fit is not held out")
     fitted = calibrations_from_report(report, args.split, args.other_parts)
     if not fitted:
         raise GraspdError(

@@ -72,7 +72,6 @@ def fit_blocks(scores: np.ndarray, picked: np.ndarray, min_grasps: int) -> list[
             merge(i)
         else:
             merge(i - 1)
-
     return [
         ScoreBlock(
             score_min=float(s[b[0]]),
@@ -206,8 +205,8 @@ def markdown(
     fitted: dict[str, tuple[str, str, PickCalibration]],
     held: dict[str, dict[str, list[tuple[int, int]]]] | None = None,
 ) -> str:
-    """Each fitted calibration, block by block, and the rates on other splits (`held`: per
-    end effector, held_out's counts: the fitted splits one by one, then held-out ones)."""
+    """Each fitted calibration, block by block, with where it is served to lie, and the rates
+    on other splits (`held`: per end effector, held_out's counts)."""
     lines = []
     for effector, (scorer, version, calibration) in sorted(fitted.items()):
         checks = (held or {}).get(effector, {})
