@@ -377,7 +377,13 @@ def _clear_parser(sub: argparse._SubParsersAction) -> None:
     )
     _add_server_option(p)
     p.add_argument("--bins", type=int, default=20, help="bins per part set")
-    p.add_argument("--parts", nargs="+", choices=["known", "novel"], default=["known", "novel"])
+    p.add_argument(
+        "--parts",
+        nargs="+",
+        choices=["known", "novel", "calibration"],
+        default=["known", "novel"],
+        help="part sets to fill the bins from",
+    )
     p.add_argument("--parts-per-bin", type=int, nargs=2, default=[5, 15], metavar=("LOW", "HIGH"))
     _add_effector_option(
         p,
