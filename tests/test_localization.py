@@ -166,3 +166,19 @@ def test_the_rim_search_ring_share_counts_what_a_cell_by_cell_count_does():
             in_inner = (di[:, None] <= ri[0]) & (dj[None, :] <= ri[1])
             expected[i, j] = (mask & in_outer & ~in_inner).sum() / ring_cells
     assert np.array_equal(share, expected)
+
+
+def test_no_ring_share_exceeds_the_bound_the_rim_scan_skips_heights_by():
+    """rim_matches skips a height whose set cells over the ring's cells cannot pass the least
+    share; that is only exact if no centre's share, edges included, is ever above it."""
+    from service.perception.localization.search import _integral, _ring_cells, _ring_share
+
+    rng = np.random.default_rng(12)
+    grid_m, reach = 0.01, 12
+    for density in (0.002, 0.02, 0.3):
+        mask = rng.random((40, 57)) < density
+        for inner, outer in [((0.05, 0.09), (0.07, 0.11)), ((0.0, 0.0), (0.1, 0.03))]:
+            inner, outer = np.array(inner), np.array(outer)
+            share = _ring_share(_integral(mask, reach), reach, inner, outer, grid_m)
+            assert share.max() <= mask.sum() / _ring_cells(inner, outer, grid_m)
+            assert share.max() > 0 or not mask.any()

@@ -355,12 +355,26 @@ def rim_matches(
     reach = int(np.ceil((max(size) / 2 + max(inner_to, grid_m)) / grid_m)) + 1
     scored = []
     for rim in levels:
-        at_rim = _integral(np.abs(top - rim) <= tolerance, reach)
-        below_rim = _integral(np.isfinite(top) & (top < rim - config.rim_match_drop_m), reach)
+        at_rim = np.abs(top - rim) <= tolerance
+        below_rim = np.isfinite(top) & (top < rim - config.rim_match_drop_m)
+        at_count, below_count = int(at_rim.sum()), int(below_rim.sum())
+        tables = None
         for swap in (False, True):
             half = np.array(size[::-1] if swap else size) / 2
-            edge = _ring_share(at_rim, reach, half - grid_m, half + grid_m, grid_m)
-            share = edge * _ring_share(below_rim, reach, half + inner_from, half + inner_to, grid_m)
+            edge_ring = (half - grid_m, half + grid_m)
+            band_ring = (half + inner_from, half + inner_to)
+            # A ring holds at most every cell set in the grid, so a height with too few of
+            # them cannot pass the least share: it is not scanned (the same placements kept).
+            bound = min(
+                at_count / _ring_cells(*edge_ring, grid_m),
+                below_count / _ring_cells(*band_ring, grid_m),
+            )
+            if bound <= config.rim_match_min_share:
+                continue
+            if tables is None:
+                tables = _integral(at_rim, reach), _integral(below_rim, reach)
+            edge = _ring_share(tables[0], reach, *edge_ring, grid_m)
+            share = edge * _ring_share(tables[1], reach, *band_ring, grid_m)
             i, j = np.unravel_index(np.argmax(share), share.shape)
             centre = lo + (np.array([i, j]) + 0.5) * grid_m
             scored.append((share[i, j], rim, centre, 2 * half))
@@ -395,13 +409,26 @@ def _ring_share(
     grid's integral image `table` (`_integral` with that reach)."""
     n, m = table.shape[0] - 1 - 2 * reach, table.shape[1] - 1 - 2 * reach
 
-    def box(half_m: np.ndarray) -> tuple[np.ndarray, int]:
-        r = np.maximum(np.round(half_m / grid_m).astype(int), 0)
+    def box(half_m: np.ndarray) -> np.ndarray:
+        r = _half_cells(half_m, grid_m)
         high, low = reach + r + 1, reach - r
         rows = table[high[0] : high[0] + n] - table[low[0] : low[0] + n]
-        total = rows[:, high[1] : high[1] + m] - rows[:, low[1] : low[1] + m]
-        return total, (2 * r[0] + 1) * (2 * r[1] + 1)
+        return rows[:, high[1] : high[1] + m] - rows[:, low[1] : low[1] + m]
 
-    outer_sum, outer_n = box(outer)
-    inner_sum, inner_n = box(inner)
-    return (outer_sum - inner_sum) / max(outer_n - inner_n, 1)
+    return (box(outer) - box(inner)) / _ring_cells(inner, outer, grid_m)
+
+
+def _ring_cells(inner: np.ndarray, outer: np.ndarray, grid_m: float) -> int:
+    """Cells in the rectangular ring between half-sizes `inner` and `outer` (metres, per axis),
+    at least 1: what `_ring_share` divides by."""
+
+    def box(half_m: np.ndarray) -> int:
+        r = _half_cells(half_m, grid_m)
+        return int((2 * r[0] + 1) * (2 * r[1] + 1))
+
+    return max(box(outer) - box(inner), 1)
+
+
+def _half_cells(half_m: np.ndarray, grid_m: float) -> np.ndarray:
+    """(2,) int: a box's half-size in whole cells beside its centre cell."""
+    return np.maximum(np.round(half_m / grid_m).astype(int), 0)
