@@ -41,7 +41,10 @@ class FcnConfig(BaseModel):
     depth: Literal[18, 50, 101] = Field(18, description="ResNet trunk depth (paper: 101)")
     steps: int = Field(5000, ge=1, description="paper: 5000 suction, 20000 gripper")
     budget_minutes: float | None = Field(
-        None, gt=0, description="stop once training has run this long, before --steps"
+        None,
+        gt=0,
+        description="stop once training has run this long, before --steps (after one step "
+        "at least)",
     )
     lr: float = Field(0.001, gt=0)
     momentum: float = Field(0.99, ge=0, lt=1)
@@ -99,7 +102,9 @@ def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
     budget_s = None if config.budget_minutes is None else 60 * config.budget_minutes
     progress = Progress(config.steps, f"FCN {config.effector} steps")
     steps = 0
-    while steps < config.steps and (budget_s is None or time.perf_counter() - start < budget_s):
+    while steps < config.steps and (
+        steps == 0 or budget_s is None or time.perf_counter() - start < budget_s
+    ):
         color, depth, target = _batch(config, folders, rng)
         logits = model(color, depth)
         if (target != IGNORE).any():
