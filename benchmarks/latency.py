@@ -71,7 +71,9 @@ def isolated_networks(
     scenes: dict[str, Path], serve_flags: list[str], runs: int
 ) -> dict[tuple[str, str], float]:
     """Median seconds of each shipped network's onnxruntime call on each scene's sampled
-    points, loaded as the server loads it (its --models and --threads), in this process."""
+    points, loaded as the server loads it (its --models and --threads), in this process: the
+    call as a request for that end effector alone makes it (its neighbour ranking included);
+    printed beside it, the ranking alone and the network given the ranked lists."""
     from service.cli.options import add_settings_flags, settings_from_flags
     from service.grasping.detector import Detector, scene_from_request
     from service.perception.pipeline import preprocess
@@ -82,32 +84,50 @@ def isolated_networks(
     settings = settings_from_flags(ServerSettings, parser.parse_args(serve_flags))
     policy = {"suction": settings.suction_scorer, "gripper": settings.gripper_scorer}
     detector = Detector(settings.models, policy, settings.num_points, threads=settings.threads)
-    seconds = {}
+    seconds, parts = {}, {}
     for name, folder in scenes.items():
         result = preprocess(scene_from_request(load_request(folder)), detector.pipeline)
         i = result.sample
         cloud = result.points_bin[i], result.colors[i], result.normals_bin[i]
         for effector, loaded in detector.models.items():
-            loaded.network.scores(*cloud)
-            times = []
-            for _ in range(runs):
-                start = time.perf_counter()
-                loaded.network.scores(*cloud)
-                times.append(time.perf_counter() - start)
-            seconds[(name, effector)] = statistics.median(times)
+            network = loaded.network
+            seconds[(name, effector)] = _median_s(runs, network.scores, *cloud)
+            if network.graph_size is not None:
+                lists = network.rank_neighbours(cloud[0])
+                parts[(name, effector)] = (
+                    _median_s(runs, network.rank_neighbours, cloud[0]),
+                    _median_s(runs, network.scores, *cloud, lists),
+                )
     cards = {e: m.card for e, m in detector.models.items()}
     for effector, card in cards.items():
         gflop = flops(card.effector, card.variant, card.head, card.points) / 1e9
+        texts = []
+        for scene in scenes:
+            whole = seconds[(scene, effector)]
+            text = f"{scene} {whole * 1000:.0f} ms ({gflop / whole:.0f} GFLOP/s)"
+            if (scene, effector) in parts:
+                ranking, alone = parts[(scene, effector)]
+                text += (
+                    f" = ranking {ranking * 1000:.0f} + network {alone * 1000:.0f} ms "
+                    f"({gflop / alone:.0f} GFLOP/s)"
+                )
+            texts.append(text)
         print(
             f"- {effector} network ({card.onnx.file}, {card.variant}, {card.head}, "
-            f"{card.points} points, {gflop:.1f} GFLOP): "
-            + ", ".join(
-                f"{scene} {seconds[(scene, effector)] * 1000:.0f} ms "
-                f"({gflop / seconds[(scene, effector)]:.0f} GFLOP/s)"
-                for scene in scenes
-            )
+            f"{card.points} points, {gflop:.1f} GFLOP): " + ", ".join(texts)
         )
     return seconds
+
+
+def _median_s(runs: int, call, *args) -> float:
+    """Median seconds of `runs` calls of `call(*args)`, after one untimed."""
+    call(*args)
+    times = []
+    for _ in range(runs):
+        start = time.perf_counter()
+        call(*args)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
 
 
 def percentile(values: list[float], p: float) -> float:

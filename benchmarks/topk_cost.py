@@ -1,6 +1,6 @@
 """What onnxruntime's CPU TopK costs for the k-NN list of a cloud, by how many neighbours it is
-asked for: the rule `training.gcn.onnx_export.graph_request` relies on (a heap of the k best
-below onnxruntime's selection count, selection then a sort from it), and whether asking for
+asked for: the rule `service.grasping.neighbour_graph.graph_request` relies on (a heap of the
+k best below onnxruntime's selection count, selection then a sort from it), and whether asking for
 more and keeping the first k gives the same list (ties broken towards the lower index either
 way, checked on a cloud with many equal distances).
 
@@ -25,7 +25,7 @@ from model_speed import matmul_peak  # the calibration every benchmark prints
 from onnx import TensorProto, helper, numpy_helper
 
 from service.core.version import cpu_model
-from training.gcn.onnx_export import TOPK_SELECTION_EXPONENT, graph_request
+from service.grasping.neighbour_graph import TOPK_SELECTION_EXPONENT, graph_request
 
 
 def topk_graph(points: int, ask: int, keep: int) -> bytes:

@@ -9,18 +9,31 @@ import onnx
 import onnxruntime as ort
 import pytest
 import torch
-from onnx import numpy_helper
 
 import training.gcn.regraph as regraph_module
 from service.core.errors import GraspdError
 from service.grasping.model_card import load_card
+from service.grasping.neighbour_graph import NEIGHBOURS_FILE, NEIGHBOURS_INPUT, graph_request
 from training.gcn.deepgcn import DeepGCN
-from training.gcn.onnx_export import Affordance, export, graph_request
+from training.gcn.onnx_export import Affordance, export, export_neighbours
 from training.gcn.regraph import REGRAPH_TOLERANCE, network_of, regraph, weights_from_onnx
 
 
 def session(path):
     return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+
+
+def run(path: Path, x: np.ndarray) -> np.ndarray:
+    """An exported file's output for features x (one cloud, or its rotated copies), fed the
+    neighbour lists the ranking beside it gives for the first copy's xyz where it takes them."""
+    network = session(path)
+    feed = {"features": x}
+    shapes = {i.name: i.shape for i in network.get_inputs()}
+    if NEIGHBOURS_INPUT in shapes:
+        count = np.array([shapes[NEIGHBOURS_INPUT][-1]])
+        ranking = session(path.parent / NEIGHBOURS_FILE)
+        feed[NEIGHBOURS_INPUT] = ranking.run(None, {"xyz": x[:1, :, :3], "count": count})[0]
+    return network.run(None, feed)[0]
 
 
 @pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")  # k of top-k is fixed at export
@@ -31,9 +44,10 @@ def test_fast_variant_runs_the_same_in_onnxruntime(tmp_path, effector, channels,
     path = export(model, effector, tmp_path / f"{effector}.onnx", points=400)
     graph = onnx.load(str(path))
     assert graph.opset_import[0].version >= 17
-    assert [i.name for i in graph.graph.input] == ["features"]
+    assert [i.name for i in graph.graph.input] == ["features", NEIGHBOURS_INPUT]
     assert [o.name for o in graph.graph.output] == ["affordance"]
-    wrapper = Affordance(model, share_graph=effector == "gripper")
+    assert (tmp_path / NEIGHBOURS_FILE).exists()  # what ranks the lists, beside it
+    wrapper = Affordance(model)
     for n in (300, 700):  # a point count the export did not see
         x = torch.rand(batch, n, channels)
         if effector == "gripper":  # rotated copies of one cloud, as the service sends them
@@ -51,7 +65,7 @@ def test_fast_variant_runs_the_same_in_onnxruntime(tmp_path, effector, channels,
             x = torch.cat([turned, x[:1, :, 3:].expand(batch, -1, -1)], dim=-1)
         with torch.no_grad():
             expected = wrapper(x).numpy()
-        got = session(path).run(None, {"features": x.numpy()})[0]
+        got = run(path, x.numpy())
         assert got.shape == (batch, n)
         np.testing.assert_allclose(got, expected, atol=1e-4)
         top = max(1, n // 100)
@@ -71,40 +85,20 @@ def test_the_graph_asks_topk_for_a_selection_count_only_where_the_heap_is_slower
 
 
 @pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
-def test_a_graph_asking_for_more_neighbours_keeps_the_network_s_own_list(tmp_path, monkeypatch):
-    """40 neighbours of 400 points ask TopK for 78 and keep the first 40: onnxruntime gives the
-    probabilities, to the bit, of the graph that asks for exactly 40, on clouds with many equal
-    distances (both break ties towards the lower index), and torch's where there are none."""
-    import training.gcn.onnx_export as onnx_export
-
-    torch.manual_seed(3)
-    model = DeepGCN(9, 6, "fast", k=8, channels=16).eval()
-    assert model.graph_size == 40
-    path = export(model, "suction", tmp_path / "suction.onnx", points=400)
-    with monkeypatch.context() as patch:
-        patch.setattr(onnx_export, "graph_request", lambda size, points: size)
-        exact = export(model, "suction", tmp_path / "exact.onnx", points=400)
-    assert _topk_counts(path) == [78] and _topk_counts(exact) == [40]
+def test_a_longer_ranking_keeps_each_network_s_own_list(tmp_path):
+    """The ranking asks TopK for more neighbours than it keeps where that is cheaper
+    (graph_request), and two networks of one cloud read the larger one's lists: on clouds with
+    many equal distances (ties to the lower index either way), the first k of a longer ranking
+    are the lists ranked for k alone."""
+    ranking = session(export_neighbours(tmp_path))
     rng = np.random.default_rng(4)
     for n in (300, 700):
-        x = rng.random((1, n, 9), dtype=np.float32)
-        with torch.no_grad():
-            expected = torch.softmax(model(torch.from_numpy(x)), dim=-1)[..., 0].numpy()
-        np.testing.assert_allclose(session(path).run(None, {"features": x})[0], expected, atol=1e-4)
-        x[0, :, :3] = np.round(x[0, :, :3] * 8) / 8  # a coarse grid: many equal distances
-        got, want = (session(f).run(None, {"features": x})[0] for f in (path, exact))
-        assert np.array_equal(got, want)
-
-
-def _topk_counts(path: Path) -> list[int]:
-    """The k each TopK node of an ONNX file asks for (a Constant node's value)."""
-    nodes = onnx.load(str(path)).graph.node
-    constants = {n.output[0]: n for n in nodes if n.op_type == "Constant"}
-    return [
-        int(numpy_helper.to_array(constants[n.input[1]].attribute[0].t)[0])
-        for n in nodes
-        if n.op_type == "TopK"
-    ]
+        xyz = (np.round(rng.random((1, n, 3)) * 8) / 8).astype(np.float32)  # a coarse grid
+        longest = ranking.run(None, {"xyz": xyz, "count": np.array([252])})[0]
+        assert longest.shape == (1, n, 252)
+        for k in (40, 78, 96, 208):
+            alone = ranking.run(None, {"xyz": xyz, "count": np.array([k])})[0]
+            assert np.array_equal(longest[..., :k], alone)
 
 
 @pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
@@ -115,7 +109,7 @@ def test_multi_angle_gripper_exports_one_cloud_to_sixteen_rows(tmp_path):
     x = torch.rand(1, 500, 6)
     with torch.no_grad():
         expected = torch.softmax(model(x), dim=-1)[0, :, :, 0].T.numpy()
-    got = session(path).run(None, {"features": x.numpy()})[0]
+    got = run(path, x.numpy())
     assert not model.training  # exporting leaves the network as it was
     assert got.shape == (16, 500)
     np.testing.assert_allclose(got, expected, atol=1e-4)
@@ -151,7 +145,7 @@ def test_onnx_ranks_a_real_scene_as_torch_does(tmp_path, real_cloud, variant, ef
     features = default_features(effector)
     x = torch.from_numpy(network_input(effector, "per-rotation", features, *real_cloud))
     with torch.no_grad():
-        expected = Affordance(model, share_graph=effector == "gripper")(x).numpy()
+        expected = Affordance(model)(x).numpy()
     expected = expected[0] if effector == "suction" else expected
     rows = [(got, expected)] if effector == "suction" else list(zip(got, expected, strict=True))
     top = len(real_cloud[0]) // 100
@@ -169,18 +163,17 @@ def test_half_stored_weights_halve_the_file_and_keep_the_ranking(tmp_path):
     half = store_half(export(model, "suction", tmp_path / "half.onnx", points=400))
     assert half.stat().st_size < 0.6 * full.stat().st_size
     x = np.random.default_rng(0).random((1, 1000, 9), dtype=np.float32)
-    a = session(full).run(None, {"features": x})[0][0]
-    b = session(half).run(None, {"features": x})[0][0]
+    a, b = run(full, x)[0], run(half, x)[0]
     np.testing.assert_allclose(b, a, atol=5e-3)
     top = set(np.argsort(-a)[:20]) & set(np.argsort(-b)[:20])
     assert len(top) >= 18
 
 
 def _shipped_copy(tmp_path: Path, name: str) -> Path:
-    """A shipped card and its ONNX file, copied where a test may rewrite them."""
+    """A shipped card and its ONNX files, copied where a test may rewrite them."""
     models = Path(__file__).resolve().parent.parent / "models"
-    for suffix in (".json", ".onnx"):
-        shutil.copy(models / f"{name}{suffix}", tmp_path / f"{name}{suffix}")
+    for file in (f"{name}.json", f"{name}.onnx", NEIGHBOURS_FILE):
+        shutil.copy(models / file, tmp_path / file)
     return tmp_path / f"{name}.json"
 
 
@@ -193,7 +186,8 @@ def test_regraph_rewrites_a_shipped_file_to_the_same_probabilities(tmp_path):
     before = load_card(card_path)
     card, worst = regraph(card_path)
     assert worst <= REGRAPH_TOLERANCE
-    assert load_card(card_path) == card  # the pin matches the file written
+    assert load_card(card_path) == card  # the pins match the files written
+    assert card.graph is not None and card.graph.file == NEIGHBOURS_FILE
     assert card.evaluation == before.evaluation and card.training == before.training
     model = network_of(card)
     weights = weights_from_onnx(tmp_path / card.onnx.file, model)

@@ -405,6 +405,35 @@ def test_the_hybrid_scorer_is_the_network_times_the_baseline():
         assert returned[0] <= expected.max() + 5e-6  # answers round scores to 5 decimals
 
 
+def test_two_networks_of_one_request_rank_their_neighbours_once():
+    """Both networks served: the sampled points' neighbour lists are ranked once, a stage of its
+    own, and each network reads the first of them: the probabilities it gives ranking its own
+    lists alone, to the bit. One network: no such stage."""
+    from pathlib import Path
+
+    from service.client import load_request
+    from service.core.scene import sample_scene_dir
+    from service.grasping.detector import Detector, scene_from_request, shared_neighbours
+    from service.perception.pipeline import preprocess
+
+    models = Path(__file__).resolve().parent.parent / "models"
+    detector = Detector(models, {"suction": "auto", "gripper": "hybrid"})
+    request = load_request(sample_scene_dir())
+    assert "neighbours" in detector.detect(request).timings_ms
+    result = preprocess(scene_from_request(request, None), detector.pipeline)
+    i = result.sample
+    cloud = result.points_bin[i], result.colors[i], result.normals_bin[i]
+    networks = [m.network for m in detector.models.values()]
+    shared = shared_neighbours(networks, result)
+    assert shared is not None
+    assert shared.shape == (1, len(i), max(n.graph_size or 0 for n in networks))
+    for loaded in detector.models.values():
+        own = loaded.network.scores(*cloud)
+        np.testing.assert_array_equal(loaded.beside.scores(*cloud, shared), own)
+    alone = Detector(models, {"suction": "auto", "gripper": "baseline"})
+    assert "neighbours" not in alone.detect(request).timings_ms
+
+
 def test_a_second_session_only_where_two_networks_share_the_cores_by_default():
     """One network loaded, or a thread count given: no one-thread session is made."""
     from pathlib import Path

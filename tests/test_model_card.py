@@ -63,10 +63,17 @@ def test_export_writes_a_card_that_pins_its_onnx(tmp_path, both_tests_dataset, e
     assert scores.shape == ((300,) if effector == "suction" else (16, 300))
     assert ((scores >= 0) & (scores <= 1)).all()
 
-    onnx_file = models / f"{effector}.onnx"
-    onnx_file.write_bytes(onnx_file.read_bytes() + b"\0")
-    with pytest.raises(ModelCardError, match="not the file the card describes"):
-        load_card(models / f"{effector}.json")
+    assert card.graph is not None  # the fast variant's neighbour ranking, pinned too
+    for name in (f"{effector}.onnx", card.graph.file):
+        pinned = models / name
+        kept = pinned.read_bytes()
+        pinned.write_bytes(kept + b"\0")
+        with pytest.raises(ModelCardError, match=f"{name} is not the file the card describes"):
+            load_card(models / f"{effector}.json")
+        pinned.unlink()
+        with pytest.raises(ModelCardError, match=f"names {name}, which is not beside it"):
+            load_card(models / f"{effector}.json")
+        pinned.write_bytes(kept)
 
 
 def test_a_broken_card_says_what_is_wrong(tmp_path):

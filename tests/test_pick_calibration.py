@@ -113,7 +113,9 @@ def copy_models(folder: Path, keep_calibration: bool = False) -> Path:
     """The shipped cards and networks, their pick calibrations taken off unless kept."""
     folder.mkdir()
     for card in find_cards(MODELS).values():
-        shutil.copy(MODELS / card.onnx.file, folder)
+        for pinned in (card.onnx, card.graph):
+            if pinned is not None:
+                shutil.copy(MODELS / pinned.file, folder)
         if not keep_calibration:
             card = card.model_copy(update={"pick_calibration": {}})
         (folder / f"{card.name}.json").write_text(card.model_dump_json(indent=2))

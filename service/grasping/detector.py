@@ -186,6 +186,16 @@ Scored = tuple[list[GraspPose], np.ndarray, dict[str, int]]
 
 
 @dataclass(frozen=True)
+class SideBySide:
+    """Another network scores the same cloud beside this one: each runs its one-thread
+    session, and the neighbour lists they both read are ranked once, before either starts."""
+
+    neighbours: np.ndarray | None
+    """(1, M, the larger graph size) sorted neighbours of the sampled points, each network
+    reading its first; None where fewer than two of the networks take them."""
+
+
+@dataclass(frozen=True)
 class LoadedModel:
     card: ModelCard
     network: AffordanceModel
@@ -206,6 +216,19 @@ class LoadedModel:
             version=self.card.onnx.sha256[:12],
             calibration="" if calibration is None else calibration.describe(),
         )
+
+
+def shared_neighbours(
+    networks: list[AffordanceModel], result: PreprocessResult
+) -> np.ndarray | None:
+    """The sampled points' neighbour lists for every network of `networks` that takes them,
+    ranked once at the largest graph size (each reads its first: the same lists it ranks
+    alone) by that network's own session; None where fewer than two take them."""
+    takers = [n for n in networks if n.graph_size is not None]
+    if len(takers) < 2:
+        return None
+    largest = max(takers, key=lambda n: n.graph_size or 0)
+    return largest.rank_neighbours(result.points_bin[result.sample])
 
 
 class Detector:
@@ -312,7 +335,13 @@ class Detector:
         result = preprocess(scene, self.pipeline, checkpoint)
         timings.update({k: v for k, v in result.timings_ms.items() if k != "total"})
 
-        side_by_side = len([e for e in dict.fromkeys(wanted) if e in self.models]) > 1
+        networks = [self.models[e].network for e in dict.fromkeys(wanted) if e in self.models]
+        side_by_side = None
+        if len(networks) > 1:
+            t = time.perf_counter()
+            side_by_side = SideBySide(shared_neighbours(networks, result))
+            if side_by_side.neighbours is not None:
+                timings["neighbours"] = _ms(t)
 
         def score(effector: str) -> tuple[Scored, float]:
             checkpoint(f"{effector} scoring")
@@ -407,16 +436,20 @@ class Detector:
         effector: str,
         result: PreprocessResult,
         baseline: Callable[[], np.ndarray],
-        side_by_side: bool,
+        side_by_side: SideBySide | None,
     ) -> np.ndarray:
         """The network's (M,) or (16, M) scores on the sampled points, weighted towards the
         top of the pile as the baselines are; for a hybrid scorer, times the `baseline`'s
-        scores (which carry that weight). `side_by_side`: another network runs beside it."""
+        scores (which carry that weight)."""
         i = result.sample
         points = result.points_bin[i]
         loaded = self.models[effector]
-        network = loaded.beside if side_by_side else loaded.network
-        scores = network.scores(points, result.colors[i], result.normals_bin[i])
+        if side_by_side is None:
+            scores = loaded.network.scores(points, result.colors[i], result.normals_bin[i])
+        else:
+            scores = loaded.beside.scores(
+                points, result.colors[i], result.normals_bin[i], side_by_side.neighbours
+            )
         if effector in self.hybrid:
             return hybrid_scores(scores, baseline())
         return scores * pile_top_weight(points[:, 2], float(points[:, 2].max()))
@@ -430,7 +463,7 @@ class Detector:
         top_k: int,
         spacing: float,
         checkpoint: Checkpoint,
-        side_by_side: bool,
+        side_by_side: SideBySide | None,
     ) -> Scored:
         i = result.sample
         points, normals = result.points_bin[i], result.normals_bin[i]
@@ -487,7 +520,7 @@ class Detector:
         top_k: int,
         spacing: float,
         checkpoint: Checkpoint,
-        side_by_side: bool,
+        side_by_side: SideBySide | None,
     ) -> Scored:
         i = result.sample
         points = result.points_bin[i]

@@ -10,8 +10,10 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
+from service.core.errors import GraspdError
 from service.grasping.gripper_angles import GRIPPER_ANGLES, rotate_for_angle
 from service.grasping.model_card import Feature, ModelCard
+from service.grasping.neighbour_graph import NEIGHBOURS_FILE, NEIGHBOURS_INPUT, NeighbourGraph
 
 SUCTION_FEATURES: list[Feature] = ["x", "y", "z", "r", "g", "b", "nx", "ny", "nz"]
 """What graspd-train feeds a suction network (and its card records)."""
@@ -116,8 +118,11 @@ class AffordanceModel:
         features: list[str] | None = None,
         threads: int = 0,
         device: str = "cpu",
+        graph_path: Path | None = None,
     ) -> None:
-        """`features`: the input channels in order (the card's); default: graspd-train's."""
+        """`features`: the input channels in order (the card's); default: graspd-train's.
+        `graph_path`: what ranks a fast network's neighbour lists (default: the
+        NEIGHBOURS_FILE beside `path`)."""
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
         options.add_session_config_entry("session.intra_op.allow_spinning", ALLOW_SPINNING)
@@ -129,21 +134,57 @@ class AffordanceModel:
         check_device(device, asked, self.providers)
         self.cuda_fell_back = CUDA_PROVIDER in asked and CUDA_PROVIDER not in self.providers
         """True when CUDA was asked for (device auto) and onnxruntime ran on the CPU instead."""
-        self.input_name = self.session.get_inputs()[0].name
+        inputs = self.session.get_inputs()
+        self.input_name = inputs[0].name
+        self.graph_size: int | None = None
+        """Neighbours per point the network's `neighbours` input takes; None: the network
+        ranks them itself (the paper variant)."""
+        self.graph: NeighbourGraph | None = None
+        self.graph_path: Path | None = None
+        """The file `graph` ranks with."""
+        if any(i.name == NEIGHBOURS_INPUT for i in inputs):
+            self.graph_size = int(next(i for i in inputs if i.name == NEIGHBOURS_INPUT).shape[-1])
+            graph_path = graph_path or path.parent / NEIGHBOURS_FILE
+            if not graph_path.exists():
+                raise GraspdError(
+                    f"{path} takes its points' neighbour lists, but {graph_path}, which ranks "
+                    "them, is not there"
+                )
+            self.graph = NeighbourGraph(graph_path, options, self.providers)
+            self.graph_path = graph_path
 
     @classmethod
     def from_card(
         cls, card: ModelCard, folder: Path, threads: int = 0, device: str = "cpu"
     ) -> AffordanceModel:
         """The network a (loaded, checked) card in `folder` describes."""
+        graph = None if card.graph is None else folder / card.graph.file
         return cls(
-            folder / card.onnx.file, card.effector, card.head, card.features, threads, device
+            folder / card.onnx.file, card.effector, card.head, card.features, threads, device, graph
         )
 
     def scores(
-        self, points_bin: np.ndarray, colors: np.ndarray, normals_bin: np.ndarray
+        self,
+        points_bin: np.ndarray,
+        colors: np.ndarray,
+        normals_bin: np.ndarray,
+        neighbours: np.ndarray | None = None,
     ) -> np.ndarray:
-        """(M,) suction or (16, M) gripper probabilities of "good" for M points."""
+        """(M,) suction or (16, M) gripper probabilities of "good" for M points. `neighbours`:
+        the points' sorted neighbour lists (1, M, >= graph_size), as `NeighbourGraph.lists`
+        ranks them, when another network of the same cloud ranked them already."""
         x = network_input(self.effector, self.head, self.features, points_bin, colors, normals_bin)
-        out = self.session.run(None, {self.input_name: x})[0]
+        feed = {self.input_name: x}
+        if self.graph_size is not None:
+            if neighbours is None:
+                neighbours = self.rank_neighbours(points_bin)
+            feed[NEIGHBOURS_INPUT] = np.ascontiguousarray(neighbours[..., : self.graph_size])
+        out = self.session.run(None, feed)[0]
         return out[0] if self.effector == "suction" else out
+
+    def rank_neighbours(self, points_bin: np.ndarray) -> np.ndarray:
+        """(1, M, graph_size) the sorted neighbour lists of M points this network reads (a
+        network with a smaller graph reads the first of them: the same lists)."""
+        if self.graph is None or self.graph_size is None:
+            raise ValueError(f"the {self.effector} network ranks its neighbours itself")
+        return self.graph.lists(points_bin, self.graph_size)

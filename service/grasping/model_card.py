@@ -144,6 +144,12 @@ class ModelCard(_Strict):
     features: list[Feature] = Field(description="input channels, in order")
     normalization: str
     onnx: OnnxFile
+    graph: OnnxFile | None = Field(
+        None,
+        description="the file that ranks the fast variant's `neighbours` input from xyz "
+        "(service.grasping.neighbour_graph), beside the card; none: the network ranks its "
+        "neighbours itself",
+    )
     training: Training
     evaluation: Evaluation
     pick_calibration: dict[CalibratedScorer, PickCalibration] = Field(
@@ -190,14 +196,22 @@ def load_card(path: Path) -> ModelCard:
         card = ModelCard.model_validate_json(text)
     except ValidationError as exc:
         raise ModelCardError(f"{path}: {describe_validation_error(exc)}") from exc
-    onnx_path = path.parent / card.onnx.file
-    if not onnx_path.exists():
-        raise ModelCardError(f"{path}: names {card.onnx.file}, which is not beside it")
-    if sha256_of(onnx_path) != card.onnx.sha256:
-        raise ModelCardError(
-            f"{path}: {card.onnx.file} is not the file the card describes (sha256)"
-        )
+    for pinned in (card.onnx, card.graph):
+        if pinned is None:
+            continue
+        onnx_path = path.parent / pinned.file
+        if not onnx_path.exists():
+            raise ModelCardError(f"{path}: names {pinned.file}, which is not beside it")
+        if sha256_of(onnx_path) != pinned.sha256:
+            raise ModelCardError(
+                f"{path}: {pinned.file} is not the file the card describes (sha256)"
+            )
     return card
+
+
+def onnx_file(path: Path, opset: int) -> OnnxFile:
+    """The card's pin of the ONNX file at `path`."""
+    return OnnxFile(file=path.name, sha256=sha256_of(path), bytes=path.stat().st_size, opset=opset)
 
 
 def find_cards(folder: Path) -> dict[str, ModelCard]:

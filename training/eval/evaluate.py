@@ -69,7 +69,7 @@ def model_method(model, config) -> Method:
     from service.grasping.inference import default_features
     from training.gcn.onnx_export import Affordance
 
-    network = Affordance(model, share_graph=config.effector == "gripper")
+    network = Affordance(model)
     features = default_features(config.effector)
 
     def score(scene: CachedScene, sample: np.ndarray) -> np.ndarray:

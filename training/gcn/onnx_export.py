@@ -10,13 +10,15 @@ Inputs and outputs, float32:
   leaves it unchanged);
 - gripper, multi-angle head: `features` (1, N, 6), the unrotated cloud -> `affordance` (16, N),
   row k the probability of "good" for gripper angle k.
-N is dynamic: at least the neighbours the graph's TopK asks for (`graph_request`: 252 for a
-suction network exported at 2048 points, 96 for a gripper network).
+A fast network also takes `neighbours` (1, N, graph size) int64: each point's sorted nearest
+points, ranked by its xyz graph, which is written beside it as its own file (NEIGHBOURS_FILE:
+`xyz` (1, N, 3) and `count` (1,) -> `neighbours` (1, N, count)), so that two networks of one
+cloud rank it once. N is dynamic: at least the graph size (208 for a suction network, 96 for a
+gripper network).
 """
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -27,67 +29,103 @@ from torch import nn
 
 from service.core.config import DEFAULT_NUM_POINTS
 from service.grasping.inference import default_features
+from service.grasping.neighbour_graph import NEIGHBOURS_FILE, NEIGHBOURS_INPUT
 from training.gcn.deepgcn import DeepGCN, sorted_neighbours
 from training.gcn.train_gcn import MODEL_GOOD
 
 OPSET = 18
-TOPK_SELECTION_EXPONENT = 0.725
-"""onnxruntime's CPU TopK keeps a heap of the k best while log2(k) < 0.725 log2(n) and selects
-then sorts above that (on 2048 points, one thread: k = 251 took 1.7x as long as k = 252,
-`benchmarks/topk_cost.py`); its answers are the same either way, ties to the lower index."""
-
-
-def graph_request(graph_size: int, points: int) -> int:
-    """How many sorted neighbours the exported graph asks TopK for, to keep the first
-    `graph_size` of: where the heap is slower than selecting onnxruntime's smallest selection
-    count (from about half that count: on one thread, 2048 points, the heap took 86-109 ms for
-    208 and 59-61 for 128, selection 61-62 for 252, the heap 45-46 for 96), that count; else
-    `graph_size`."""
-    selection = math.floor(points**TOPK_SELECTION_EXPONENT) + 1
-    return selection if graph_size < selection <= 2 * graph_size else graph_size
 
 
 class Affordance(nn.Module):
-    """A network with its output reduced to the probability of "good"; the fast variant's
-    graph is the first `graph_size` of `graph_request` sorted neighbours (the same list, at
-    onnxruntime's cheaper cost), shared over the batch for the gripper (the rotated copies of
-    one cloud)."""
+    """A network with its output reduced to the probability of "good", on one cloud (the
+    gripper's 16 rotated copies of it for the per-rotation head); the fast variant reads its
+    graph from `neighbours` (1, N, graph_size), ranked from the first copy's xyz when not given
+    (rotation about z leaves it unchanged)."""
 
-    def __init__(self, model: DeepGCN, share_graph: bool) -> None:
+    def __init__(self, model: DeepGCN) -> None:
         super().__init__()
         self.model = model.eval()
-        self.share_graph = share_graph and model.variant == "fast"
 
-    def forward(self, features: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, features: torch.Tensor, neighbours: torch.Tensor | None = None
+    ) -> torch.Tensor:
         graph = None
         if self.model.variant == "fast":
-            xyz = features[:1, :, :3] if self.share_graph else features[..., :3]
-            size = self.model.graph_size
-            graph = sorted_neighbours(xyz, graph_request(size, features.shape[1]))[..., :size]
-            graph = graph.expand(features.shape[0], -1, -1)
+            if neighbours is None:
+                neighbours = sorted_neighbours(features[:1, :, :3], self.model.graph_size)
+            graph = neighbours.expand(features.shape[0], -1, -1)
         good = torch.softmax(self.model(features, graph), dim=-1)[..., MODEL_GOOD]
         return good[0].T if self.model.angles > 1 else good
 
 
+class NeighbourRanking(nn.Module):
+    """The fast variant's graph on its own: xyz (1, N, 3) -> (1, N, k) sorted neighbours."""
+
+    def __init__(self, example_count: int) -> None:
+        super().__init__()
+        self.example_count = example_count
+
+    def forward(self, xyz: torch.Tensor) -> torch.Tensor:
+        return sorted_neighbours(xyz, self.example_count)
+
+
 def export(model: DeepGCN, effector: str, path: Path, points: int = DEFAULT_NUM_POINTS) -> Path:
-    """Write `model` as ONNX (opset 18, dynamic point count; `points` is the traced example's)."""
-    wrapper = Affordance(model, share_graph=effector == "gripper").eval()  # the exporter
-    # restores the wrapper's mode afterwards: a training-mode wrapper would leave `model` training
+    """Write `model` as ONNX (opset 18, dynamic point count; `points` is the traced example's);
+    for the fast variant, its neighbour ranking beside it (`export_neighbours`)."""
+    wrapper = Affordance(model).eval()  # the exporter restores the wrapper's mode afterwards:
+    # a training-mode wrapper would leave `model` training
     batch = 16 if effector == "gripper" and model.angles == 1 else 1
     channels = len(default_features(effector))
     example = torch.rand(batch, points, channels)
+    inputs, names, axes = (example,), ["features"], {"features": {1: "points"}}
+    if model.variant == "fast":
+        inputs += (sorted_neighbours(example[:1, :, :3], model.graph_size),)
+        names.append(NEIGHBOURS_INPUT)
+        axes[NEIGHBOURS_INPUT] = {1: "points"}
+        export_neighbours(path.parent)
     path.parent.mkdir(parents=True, exist_ok=True)
     with torch.no_grad():
         torch.onnx.export(
             wrapper,
-            (example,),
+            inputs,
             str(path),
-            input_names=["features"],
+            input_names=names,
             output_names=["affordance"],
-            dynamic_axes={"features": {1: "points"}, "affordance": {1: "points"}},
+            dynamic_axes=axes | {"affordance": {1: "points"}},
             opset_version=OPSET,
             dynamo=False,
         )
+    return path
+
+
+def export_neighbours(folder: Path) -> Path:
+    """Write the fast variant's graph to FOLDER/NEIGHBOURS_FILE: the distances and TopK the
+    networks were exported with, its k made an input (`count`), so that one file ranks for any
+    network and any graph size."""
+    path = folder / NEIGHBOURS_FILE
+    folder.mkdir(parents=True, exist_ok=True)
+    with torch.no_grad():
+        torch.onnx.export(
+            NeighbourRanking(example_count=16),
+            (torch.rand(1, 400, 3),),
+            str(path),
+            input_names=["xyz"],
+            output_names=[NEIGHBOURS_INPUT],
+            dynamic_axes={"xyz": {1: "points"}, NEIGHBOURS_INPUT: {1: "points", 2: "count"}},
+            opset_version=OPSET,
+            dynamo=False,
+        )
+    graph_model = onnx.load(str(path))
+    graph = graph_model.graph
+    (topk,) = [n for n in graph.node if n.op_type == "TopK"]
+    fixed = topk.input[1]
+    topk.input[1] = "count"
+    graph.input.append(onnx.helper.make_tensor_value_info("count", onnx.TensorProto.INT64, [1]))
+    unused = [n for n in graph.node if n.op_type == "Constant" and n.output[0] == fixed]
+    for node in unused:
+        graph.node.remove(node)
+    onnx.checker.check_model(graph_model)
+    onnx.save(graph_model, str(path))
     return path
 
 

@@ -18,7 +18,7 @@ from onnx import numpy_helper
 
 from service.core.errors import GraspdError
 from service.grasping.inference import AffordanceModel
-from service.grasping.model_card import ModelCard, OnnxFile, load_card, sha256_of
+from service.grasping.model_card import ModelCard, load_card, onnx_file
 from training.gcn.deepgcn import DeepGCN, gripper_model, suction_model
 from training.gcn.onnx_export import OPSET, export, store_half
 
@@ -112,9 +112,9 @@ def random_cloud(
 
 
 def regraph(card_path: Path) -> tuple[ModelCard, float]:
-    """Rewrite the card's ONNX file with today's exporter; the new card and the largest
-    probability difference found. Leaves both files as they were when it exceeds
-    REGRAPH_TOLERANCE."""
+    """Rewrite the card's ONNX file (and, for the fast variant, the neighbour ranking beside
+    it) with today's exporter; the new card and the largest probability difference found.
+    Leaves the files as they were when it exceeds REGRAPH_TOLERANCE."""
     card = load_card(card_path)
     folder = card_path.parent
     old_path = folder / card.onnx.file
@@ -122,7 +122,7 @@ def regraph(card_path: Path) -> tuple[ModelCard, float]:
     model.load_state_dict(weights_from_onnx(old_path, model), strict=False)
     with tempfile.TemporaryDirectory() as tmp:
         new_path = store_half(export(model.eval(), card.effector, Path(tmp) / card.onnx.file))
-        old = AffordanceModel(old_path, card.effector, card.head, card.features)
+        old = AffordanceModel.from_card(card, folder)
         new = AffordanceModel(new_path, card.effector, card.head, card.features)
         worst = max(
             float(np.abs(old.scores(*cloud) - new.scores(*cloud)).max())
@@ -135,9 +135,11 @@ def regraph(card_path: Path) -> tuple[ModelCard, float]:
                 "function, kept the shipped file"
             )
         shutil.copyfile(new_path, old_path)
-    onnx_file = OnnxFile(
-        file=card.onnx.file, sha256=sha256_of(old_path), bytes=old_path.stat().st_size, opset=OPSET
-    )
-    card = card.model_copy(update={"onnx": onnx_file})
+        graph = None
+        if new.graph_path is not None:
+            graph = folder / new.graph_path.name
+            shutil.copyfile(new.graph_path, graph)
+    update = {"onnx": onnx_file(old_path, OPSET), "graph": graph and onnx_file(graph, OPSET)}
+    card = card.model_copy(update=update)
     card_path.write_text(card.model_dump_json(indent=2) + "\n")
     return card, worst

@@ -16,12 +16,11 @@ from service.grasping.model_card import (
     Architecture,
     Evaluation,
     ModelCard,
-    OnnxFile,
     SplitMetrics,
     TensorSpec,
     Training,
     TrainingData,
-    sha256_of,
+    onnx_file,
 )
 from training.data.dataset import MANIFEST_FILE, SPLIT_NAMES, folders_by_split
 from training.eval.evaluate import evaluate_on_splits, onnx_method
@@ -177,12 +176,8 @@ def ship(
         features=features,
         normalization="none: xyz in metres in the bin frame (origin at the floor's centre, z "
         "up), rgb in 0-1, unit normals from the service's preprocessing",
-        onnx=OnnxFile(
-            file=onnx_path.name,
-            sha256=sha256_of(onnx_path),
-            bytes=onnx_path.stat().st_size,
-            opset=OPSET,
-        ),
+        onnx=onnx_file(onnx_path, OPSET),
+        graph=onnx_file(network.graph_path, OPSET) if network.graph_path else None,
         training=Training(
             steps=shipped_step(summary),
             batch=config.batch_size(),
