@@ -110,6 +110,26 @@ def test_heightmap_round_trips_against_the_cloud():
     assert all(abs(height[v, u] - z) < 1e-6 for (v, u), z in tops.items())
 
 
+def test_a_heightmap_pixel_takes_the_colour_of_the_last_of_its_highest_points():
+    """Points at equal heights in one pixel (a coarse grid of heights): the pixel's colour is
+    the last given of them, whatever order the cloud comes in."""
+    rng = np.random.default_rng(1)
+    points = np.c_[rng.uniform(-0.05, 0.05, (3000, 2)), rng.integers(0, 3, 3000) * 0.01]
+    colors = rng.uniform(0, 1, (3000, 3)).astype(np.float32)
+    grid = HeightmapGrid(0.1, 0.1, 0.01)
+    height, color = heightmap(points, colors, grid)
+    uv = np.floor(grid.to_pixel(points[:, :2]) + 0.5).astype(int)
+    last = {}
+    for i, ((u, v), z) in enumerate(zip(uv, points[:, 2], strict=True)):
+        inside = 0 <= u < grid.shape[1] and 0 <= v < grid.shape[0]
+        if inside and ((v, u) not in last or z >= points[last[(v, u)], 2]):
+            last[(v, u)] = i
+    assert len(last) == grid.shape[0] * grid.shape[1]
+    for (v, u), i in last.items():
+        assert height[v, u] == np.float32(points[i, 2])
+        assert np.array_equal(color[v, u], colors[i])
+
+
 def test_gripper_heightmap_of_a_generated_scene(tiny_dataset):
     folder = folders_by_split(tiny_dataset)["train"][0]
     hm = gripper_heightmap(folder)

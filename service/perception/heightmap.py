@@ -60,16 +60,21 @@ def heightmap(
     """
     rows, cols = grid.shape
     uv = np.floor(grid.to_pixel(points_bin[:, :2]) + 0.5).astype(np.int64)
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < cols) & (uv[:, 1] >= 0) & (uv[:, 1] < rows)
-    z, rgb, uv = points_bin[inside, 2], colors[inside], uv[inside]
-    cell = uv[:, 1] * cols + uv[:, 0]
-    order = np.lexsort((z, cell))  # by cell, then height: the last of each cell is its top
-    cell, z, rgb = cell[order], z[order], rgb[order]
-    last = np.r_[cell[1:] != cell[:-1], True] if len(cell) else np.zeros(0, dtype=bool)
+    inside = np.flatnonzero(
+        (uv[:, 0] >= 0) & (uv[:, 0] < cols) & (uv[:, 1] >= 0) & (uv[:, 1] < rows)
+    )
+    z = points_bin[inside, 2]
+    cell = uv[inside, 1] * cols + uv[inside, 0]
+    top = np.full(rows * cols, -np.inf)
+    np.maximum.at(top, cell, z)
+    at_top = np.flatnonzero(z == top[cell])
+    winner = np.full(rows * cols, -1)  # of a cell's highest points, the last given
+    np.maximum.at(winner, cell[at_top], at_top)
+    seen = np.flatnonzero(winner >= 0)
     height = np.full(rows * cols, np.nan, dtype=np.float32)
     color = np.zeros((rows * cols, 3), dtype=np.float32)
-    height[cell[last]] = z[last]
-    color[cell[last]] = rgb[last]
+    height[seen] = z[winner[seen]]
+    color[seen] = colors[inside[winner[seen]]]
     return height.reshape(rows, cols), color.reshape(rows, cols, 3)
 
 
