@@ -23,6 +23,12 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+def _check_counts(picked: int, grasps: int) -> None:
+    """Refuse more picks than grasps judged."""
+    if picked > grasps:
+        raise ValueError(f"picked {picked} of {grasps} grasps")
+
+
 class PartSetCount(_Strict):
     """Judged grasps of another part set (a dataset split) in a block's score range, and how
     many picked."""
@@ -32,8 +38,7 @@ class PartSetCount(_Strict):
 
     @model_validator(mode="after")
     def _consistent(self) -> PartSetCount:
-        if self.picked > self.grasps:
-            raise ValueError(f"picked {self.picked} of {self.grasps} grasps")
+        _check_counts(self.picked, self.grasps)
         return self
 
 
@@ -54,8 +59,7 @@ class ScoreBlock(_Strict):
     def _consistent(self) -> ScoreBlock:
         if self.score_max < self.score_min:
             raise ValueError(f"score_max {self.score_max} is below score_min {self.score_min}")
-        if self.picked > self.grasps:
-            raise ValueError(f"picked {self.picked} of {self.grasps} grasps")
+        _check_counts(self.picked, self.grasps)
         return self
 
     @property
