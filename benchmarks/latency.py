@@ -28,7 +28,7 @@ from pathlib import Path
 
 import httpx
 from model_speed import flops, matmul_peak  # the calibration every benchmark prints
-from service_bench import Server  # the same server process
+from service_bench import Server, status_mib  # the same server process
 
 from service.api.schemas import DetectOptions, DetectRequest, DetectResponse
 from service.client import GraspdClient, load_request
@@ -272,6 +272,11 @@ def _run_rows(
                     rows[(name, label, interface, clients)] = run_row(
                         server, interface, request, clients, n
                     )
+        pid = server.process.pid
+        print(
+            f"server memory after its rows: resident {status_mib(pid):.0f} MiB, "
+            f"peak {status_mib(pid, 'VmHWM'):.0f} MiB"
+        )
     return rows, networks
 
 

@@ -11,6 +11,7 @@ import time
 
 import uvicorn
 
+from service.serve.allocator import reuse_freed_memory
 from service.serve.grasp_service import GraspService
 from service.serve.grpc_server import create_grpc_server, mark_serving
 from service.serve.http_server import create_app
@@ -52,7 +53,9 @@ class Servers:
         for every server of the process, as a test process starts several):
         a full collection then scans only what requests made. Scanning it all took 114-116 ms
         for the 186 000-196 000 objects of a started server (benchmarks/gil_stalls.py), the GIL
-        held: every thread stalled, the event loop that answers at a deadline too."""
+        held: every thread stalled, the event loop that answers at a deadline too. Freed
+        memory is kept for the next request (`reuse_freed_memory`) from here on."""
+        reuse_freed_memory()
         self.grpc.start()
         self._http_thread.start()
         while not self.http.started:
