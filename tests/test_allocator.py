@@ -25,15 +25,11 @@ libc.malloc.argtypes = [ctypes.c_size_t]
 libc.free.argtypes = [ctypes.c_void_p]
 size = REUSE_BELOW_BYTES // 2
 
-def mapped_and_heap_after(block):
-    info = libc.mallinfo2()
-    return info.hblkhd, info.arena
-
 def round_trip():
     block = libc.malloc(size)
-    mapped, heap = mapped_and_heap_after(block)
+    held = libc.mallinfo2()  # while the block is held: mapped (hblkhd) or in the heap (arena)
     libc.free(block)
-    return {"mapped": mapped, "heap": heap, "heap_after_free": libc.mallinfo2().arena}
+    return {"mapped": held.hblkhd, "heap": held.arena, "heap_after_free": libc.mallinfo2().arena}
 
 before = round_trip()
 done = reuse_freed_memory()

@@ -16,8 +16,9 @@ and stay there when freed, and up to this much free memory is kept at a heap's t
 detection's clouds, masks and grids are 1-40 MB; by default glibc maps most of them afresh
 each time (its threshold adapts only up to 32 MiB) and trims the heap behind them. Larger
 blocks (full-resolution views) are still mapped and returned on free, so what an idle
-server keeps stays near its working set. Measured on the bundled sample and the real scenes:
-docs/benchmarks.md, Memory kept for the next request."""
+server keeps stays near its working set. A worker thread's arena keeps less: glibc unmaps
+each of its heaps (64 MiB at most) once it is empty. Measured on the bundled sample and the
+real scenes: docs/benchmarks.md, Memory kept for the next request."""
 
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # mallopt's parameters (glibc's malloc.h)
 
