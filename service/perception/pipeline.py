@@ -67,13 +67,18 @@ def depth_to_points(view: View, max_range_m: float) -> tuple[np.ndarray, np.ndar
     valid = np.isfinite(depth) & (depth > 0) & (depth <= max_range_m)
     pixels = np.flatnonzero(valid)
     v, u = np.divmod(pixels, depth.shape[1])
-    z = depth.reshape(-1)[pixels].astype(np.float64)
     K = view.K
-    x = (u - K[0, 2]) * z / K[0, 0]
-    y = (v - K[1, 2]) * z / K[1, 1]
+    # x, y, z rows computed in place, (u - cx) z / fx and so on: no temporaries and no stacked
+    # copy, each of which a worker thread's memory would fault in anew
+    xyz = np.empty((3, len(pixels)))
+    xyz[2] = depth.reshape(-1)[pixels]
+    for row, index, centre, focal in ((0, u, K[0, 2], K[0, 0]), (1, v, K[1, 2], K[1, 1])):
+        np.subtract(index, centre, out=xyz[row])
+        xyz[row] *= xyz[2]
+        xyz[row] /= focal
     colors = view.color.reshape(-1, 3)[pixels].astype(np.float32)
     colors /= 255.0
-    return transform_columns(view.T_world_camera, np.stack([x, y, z])), colors
+    return transform_columns(view.T_world_camera, xyz), colors
 
 
 def fuse_views(
