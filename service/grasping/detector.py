@@ -227,7 +227,7 @@ def shared_neighbours(
     takers = [n for n in networks if n.graph_size is not None]
     if len(takers) < 2:
         return None
-    largest = max(takers, key=lambda n: n.graph_size or 0)
+    largest = max(takers, key=lambda n: n.graph_size)
     return largest.rank_neighbours(result.points_bin[result.sample])
 
 

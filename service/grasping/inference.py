@@ -142,8 +142,9 @@ class AffordanceModel:
         self.graph: NeighbourGraph | None = None
         self.graph_path: Path | None = None
         """The file `graph` ranks with."""
-        if any(i.name == NEIGHBOURS_INPUT for i in inputs):
-            self.graph_size = int(next(i for i in inputs if i.name == NEIGHBOURS_INPUT).shape[-1])
+        graph_input = next((i for i in inputs if i.name == NEIGHBOURS_INPUT), None)
+        if graph_input is not None:
+            self.graph_size = int(graph_input.shape[-1])
             graph_path = graph_path or path.parent / NEIGHBOURS_FILE
             if not graph_path.exists():
                 raise GraspdError(

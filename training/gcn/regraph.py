@@ -139,7 +139,10 @@ def regraph(card_path: Path) -> tuple[ModelCard, float]:
         if new.graph_path is not None:
             graph = folder / new.graph_path.name
             shutil.copyfile(new.graph_path, graph)
-    update = {"onnx": onnx_file(old_path, OPSET), "graph": graph and onnx_file(graph, OPSET)}
+    update = {
+        "onnx": onnx_file(old_path, OPSET),
+        "graph": onnx_file(graph, OPSET) if graph is not None else None,
+    }
     card = card.model_copy(update=update)
     card_path.write_text(card.model_dump_json(indent=2) + "\n")
     return card, worst
