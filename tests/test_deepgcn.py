@@ -47,8 +47,9 @@ def test_fast_edgeconv_is_the_edgewise_layer(training):
 def test_fast_edgeconv_trains_as_the_edgewise_layer(duplicated):
     """The training form's gradients (no (B, N, k, C) tensor, one max per channel) are the
     edge-wise layer's, for the input and every parameter; with every point there twice (as a
-    cloud sampled with replacement has some), maxima tie, and both give the first its
-    gradient."""
+    cloud sampled with replacement has some), maxima tie: which copy gets the gradient is the
+    max kernel's choice (torch's is not always the first on every CPU), so a point's gradient
+    is compared summed over its two copies."""
     slow, fast = edge_pair()
     x = torch.randn(2, 50, 5, dtype=torch.float64)
     if duplicated:
@@ -59,7 +60,8 @@ def test_fast_edgeconv_trains_as_the_edgewise_layer(duplicated):
     for layer in (slow, fast):
         inputs = x.clone().requires_grad_()
         (layer(inputs, idx) * weights).sum().backward()
-        grads.append([inputs.grad] + [p.grad for p in layer.parameters()])
+        point_grad = inputs.grad[:, :25] + inputs.grad[:, 25:] if duplicated else inputs.grad
+        grads.append([point_grad] + [p.grad for p in layer.parameters()])
     for g_slow, g_fast in zip(*grads, strict=True):
         torch.testing.assert_close(g_fast, g_slow, rtol=1e-9, atol=1e-9)
 
@@ -126,12 +128,33 @@ def test_the_global_feature_share_is_the_concatenated_layer():
     model = DeepGCN(6, 3, "fast", k=8, channels=16).eval()
     x = torch.rand(2, 200, 6)
     captured = {}
-    model.fusion.register_forward_hook(lambda m, i, o: captured.update(local=i[0], fused=o))
+    feature = model.global_feature
+
+    def capture(local: torch.Tensor) -> torch.Tensor:
+        captured["local"] = local
+        return feature(local)
+
+    model.global_feature = capture
     with torch.no_grad():
         got = model(x)
         local = captured["local"]
-        fused = captured["fused"].max(dim=1, keepdim=True).values.expand(-1, local.shape[1], -1)
+        fused = model.fusion(local).max(dim=1, keepdim=True).values.expand(-1, local.shape[1], -1)
         expected = model.prediction(torch.cat([fused, local], dim=-1))
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
+
+
+def test_the_global_feature_evaluated_channels_first_is_the_fusion_maxed_over_points():
+    """The channels-first global feature a trained network is exported with is `fusion` then
+    the max over points, the form training uses."""
+    torch.manual_seed(6)
+    model = DeepGCN(6, 3, "fast", k=8, channels=16)
+    local = torch.rand(2, 300, 48)
+    with torch.no_grad():
+        model.train()
+        model(torch.rand(2, 300, 6))  # running statistics away from their initial values
+        model.eval()
+        expected = model.fusion(local).max(dim=1, keepdim=True).values
+        got = model.global_feature(local)
     torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-5)
 
 

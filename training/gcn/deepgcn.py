@@ -259,7 +259,7 @@ class DeepGCN(nn.Module):
             h = block(h, idx) + h
             outputs.append(h)
         local = torch.cat(outputs, dim=-1)
-        fused = self.fusion(local).max(dim=1, keepdim=True).values  # (B, 1, 1024)
+        fused = self.global_feature(local)  # (B, 1, 1024)
         first = self.prediction[0]
         width = fused.shape[-1]
         per_cloud = fused @ first.weight[:, :width].T + first.bias  # (B, 1, 512)
@@ -267,6 +267,19 @@ class DeepGCN(nn.Module):
         if self.angles == 1:
             return logits
         return logits.reshape(*logits.shape[:2], self.angles, self.classes)
+
+    def global_feature(self, local: torch.Tensor) -> torch.Tensor:
+        """(B, 1, 1024): `fusion` on each point's local features (B, N, C), maxed over the
+        points. Evaluated (and so exported) with the channels first, (B, 1024, N), so that the
+        max runs along contiguous memory: onnxruntime's ReduceMax over the points of (B, N,
+        1024) took 17 ms of the suction network's 90 on one thread, along the last axis under
+        1 ms. Training keeps the points-first form, which torch runs faster (a gripper step
+        of 6 clouds 757 against 871 ms)."""
+        if self.training:
+            return self.fusion(local).max(dim=1, keepdim=True).values
+        linear, norm = self.fusion[0], self.fusion[1].norm
+        per_point = linear.weight @ local.transpose(1, 2) + linear.bias[:, None]
+        return torch.relu(norm(per_point)).amax(dim=2).unsqueeze(1)
 
 
 class _PointNorm(nn.Module):

@@ -36,7 +36,8 @@ def weights_from_onnx(path: Path, model: DeepGCN) -> dict[str, torch.Tensor]:
     their own names (float16 copies cast back to float32), and those the exporter folded, found
     by the module in the name of the node that reads them: a MatMul's transposed weight, and
     each EdgeConv's BatchNorm as the scale and shift it folded to (mean 0 and variance 1 - eps
-    give back exactly that scale and shift). GraspdError naming what is missing when the file
+    give back exactly that scale and shift); a bias reshaped for the channels-first fusion, by
+    the stored weight whose product it is added to. GraspdError naming what is missing when the file
     does not hold every weight."""
     graph = onnx.load(str(path)).graph
     arrays = {
@@ -48,10 +49,21 @@ def weights_from_onnx(path: Path, model: DeepGCN) -> dict[str, torch.Tensor]:
     }
     casts = {node.output[0]: node.input[0] for node in graph.node if node.op_type == "Cast"}
     folded = {n: a for n, a in arrays.items() if not n.startswith(WEIGHT_PREFIX)}
+    weighted = {
+        node.output[0]: weight
+        for node in graph.node
+        if node.op_type == "MatMul"
+        for weight in (casts.get(i, i).removesuffix(".float16") for i in node.input)
+        if weight.startswith(WEIGHT_PREFIX)
+    }
     for node in graph.node:
         module = node.name.split("/")[-2] if node.name.count("/") >= 3 else ""
         for name in node.input:
             name = casts.get(name, name).removesuffix(".float16")
+            if node.op_type == "Add" and name in folded and node.input[0] in weighted:
+                linear = weighted[node.input[0]].removeprefix(WEIGHT_PREFIX)
+                state[linear.replace(".weight", ".bias")] = folded[name].reshape(-1)
+                continue
             if name not in folded or not module:
                 continue
             if node.op_type == "MatMul":
