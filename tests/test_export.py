@@ -13,7 +13,12 @@ import torch
 import training.gcn.regraph as regraph_module
 from service.core.errors import GraspdError
 from service.grasping.model_card import load_card
-from service.grasping.neighbour_graph import NEIGHBOURS_FILE, NEIGHBOURS_INPUT, graph_request
+from service.grasping.neighbour_graph import (
+    NEIGHBOURS_FILE,
+    NEIGHBOURS_INPUT,
+    NeighbourGraph,
+    nearest_sorted,
+)
 from training.gcn.deepgcn import DeepGCN
 from training.gcn.onnx_export import Affordance, export, export_neighbours
 from training.gcn.regraph import REGRAPH_TOLERANCE, network_of, regraph, weights_from_onnx
@@ -30,9 +35,10 @@ def run(path: Path, x: np.ndarray) -> np.ndarray:
     feed = {"features": x}
     shapes = {i.name: i.shape for i in network.get_inputs()}
     if NEIGHBOURS_INPUT in shapes:
-        count = np.array([shapes[NEIGHBOURS_INPUT][-1]])
-        ranking = session(path.parent / NEIGHBOURS_FILE)
-        feed[NEIGHBOURS_INPUT] = ranking.run(None, {"xyz": x[:1, :, :3], "count": count})[0]
+        ranking = NeighbourGraph(
+            path.parent / NEIGHBOURS_FILE, ort.SessionOptions(), ["CPUExecutionProvider"]
+        )
+        feed[NEIGHBOURS_INPUT] = ranking.lists(x[0, :, :3], shapes[NEIGHBOURS_INPUT][-1])
     return network.run(None, feed)[0]
 
 
@@ -75,30 +81,67 @@ def test_fast_variant_runs_the_same_in_onnxruntime(tmp_path, effector, channels,
             assert len(best_torch & best_onnx) >= 0.8 * top
 
 
-def test_the_graph_asks_topk_for_a_selection_count_only_where_the_heap_is_slower():
-    assert graph_request(208, 2048) == 252  # suction at 2048 points: onnxruntime selects
-    assert graph_request(96, 2048) == 96  # gripper: the heap of 96 is cheaper
-    assert graph_request(300, 2048) == 300  # already past the heap
-    assert graph_request(208, 8192) == 208  # selection would be 688
-    assert graph_request(40, 400) == graph_request(64, 400) == 78  # from half the count up
-    assert graph_request(38, 400) == 38
+def _topk_columns(distances: np.ndarray, count: int) -> np.ndarray:
+    """onnxruntime's TopK (smallest, sorted) of each row: the order the lists had when the
+    ranking graph ended in it."""
+    from onnx import TensorProto, helper
+
+    graph = helper.make_graph(
+        [helper.make_node("TopK", ["d", "k"], ["v", "i"], axis=-1, largest=0, sorted=1)],
+        "topk",
+        [
+            helper.make_tensor_value_info("d", TensorProto.FLOAT, [None, None]),
+            helper.make_tensor_value_info("k", TensorProto.INT64, [1]),
+        ],
+        [
+            helper.make_tensor_value_info("v", TensorProto.FLOAT, None),
+            helper.make_tensor_value_info("i", TensorProto.INT64, None),
+        ],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
+    topk = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+    return topk.run(None, {"d": distances, "k": np.array([count])})[1]
 
 
 @pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")
-def test_a_longer_ranking_keeps_each_network_s_own_list(tmp_path):
-    """The ranking asks TopK for more neighbours than it keeps where that is cheaper
-    (graph_request), and two networks of one cloud read the larger one's lists: on clouds with
-    many equal distances (ties to the lower index either way), the first k of a longer ranking
-    are the lists ranked for k alone."""
+def test_the_ranking_is_topk_s_order_ties_across_the_cut_included(tmp_path):
+    """The service's sort of the graph's distances gives the lists TopK gave, on clouds with
+    many equal distances (a coarse grid, duplicated points: ties inside the lists and across
+    their cut), and the first k of a longer ranking are the lists ranked for k alone (two
+    networks of one cloud read the larger one's)."""
     ranking = session(export_neighbours(tmp_path))
     rng = np.random.default_rng(4)
     for n in (300, 700):
         xyz = (np.round(rng.random((1, n, 3)) * 8) / 8).astype(np.float32)  # a coarse grid
-        longest = ranking.run(None, {"xyz": xyz, "count": np.array([252])})[0]
-        assert longest.shape == (1, n, 252)
-        for k in (40, 78, 96, 208):
-            alone = ranking.run(None, {"xyz": xyz, "count": np.array([k])})[0]
-            assert np.array_equal(longest[..., :k], alone)
+        xyz[0, n // 2 :] = xyz[0, : n - n // 2]  # every point twice
+        distances = ranking.run(None, {"xyz": xyz})[0][0]
+        longest = nearest_sorted(distances, 252)
+        for k in (1, 40, 96, 208, 252):
+            alone = nearest_sorted(distances, k)
+            np.testing.assert_array_equal(alone, _topk_columns(distances, k))
+            np.testing.assert_array_equal(longest[:, :k], alone)
+
+
+def test_a_negative_zero_distance_ranks_as_zero():
+    distances = np.array([[0.5, -0.0, 0.0, 0.25]], dtype=np.float32)
+    np.testing.assert_array_equal(nearest_sorted(distances, 3), [[1, 2, 3]])
+
+
+def test_a_ranking_graph_from_an_earlier_exporter_is_refused_with_the_way_out(tmp_path):
+    """A graph that ends in TopK (what earlier exports wrote beside their networks) is not
+    ranked as if it gave distances: the error names the file and the command that rewrites it."""
+
+    class Ranked(torch.nn.Module):
+        def forward(self, xyz):
+            return torch.cdist(xyz, xyz).topk(4, dim=-1, largest=False).indices
+
+    path = tmp_path / NEIGHBOURS_FILE
+    torch.onnx.export(
+        Ranked(), (torch.rand(1, 50, 3),), str(path), input_names=["xyz"],
+        output_names=[NEIGHBOURS_INPUT], opset_version=18, dynamo=False,
+    )  # fmt: skip
+    with pytest.raises(GraspdError, match="graspd-export --regraph"):
+        NeighbourGraph(path, ort.SessionOptions(), ["CPUExecutionProvider"])
 
 
 @pytest.mark.filterwarnings("ignore::torch.jit.TracerWarning")

@@ -180,8 +180,10 @@ def sha256_of(path: Path) -> str:
     return digest.hexdigest()
 
 
-def load_card(path: Path) -> ModelCard:
-    """The card at `path`, after checking that its ONNX file is there and has its sha256."""
+def load_card(path: Path, graph_pinned: bool = True) -> ModelCard:
+    """The card at `path`, after checking that its ONNX files are there and have their sha256
+    (the ranking graph's only with `graph_pinned`: a regraph writes that file anew, and the
+    cards beside it share it)."""
     try:
         text = path.read_text()
     except OSError as exc:
@@ -196,7 +198,7 @@ def load_card(path: Path) -> ModelCard:
         card = ModelCard.model_validate_json(text)
     except ValidationError as exc:
         raise ModelCardError(f"{path}: {describe_validation_error(exc)}") from exc
-    for pinned in (card.onnx, card.graph):
+    for pinned in (card.onnx, card.graph if graph_pinned else None):
         if pinned is None:
             continue
         onnx_path = path.parent / pinned.file

@@ -1,47 +1,79 @@
 """The fast networks' neighbour lists, ranked once per cloud: each sampled point's nearest
-sampled points, sorted, by the distance and TopK the networks were exported with, cut out into
-a file of their own (`NEIGHBOURS_FILE`, beside the cards). The suction and the gripper network
-of one request read the same sampled xyz, so they share one list instead of each ranking the
-same N x N distances (that ranking was a third of the suction network's time and 45 % of the
-gripper network's)."""
+sampled points, sorted, ties to the lower index. The suction and the gripper network of one
+request read the same sampled xyz, so they share one list instead of each ranking the same
+N x N distances. The distances come from a graph of their own (`NEIGHBOURS_FILE`, beside the
+cards: the arithmetic the networks were exported with); the ranking is numpy's, a partition and
+a sort of each row's nearest, its rows split over RANKING_THREADS (onnxruntime's TopK took
+35-50 ms for 2048 points on two threads, this 15-20)."""
 
 from __future__ import annotations
 
-import math
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
 
+from service.core.errors import GraspdError
+
 NEIGHBOURS_FILE = "neighbours.onnx"
-"""The neighbour-ranking graph's file name, beside the model cards that name it."""
+"""The ranking graph's file name, beside the model cards that name it."""
 NEIGHBOURS_INPUT = "neighbours"
 """A fast network's second input: (1, N, graph size) int64 sorted neighbour indices."""
-TOPK_SELECTION_EXPONENT = 0.725
-"""onnxruntime's CPU TopK keeps a heap of the k best while log2(k) < 0.725 log2(n) and selects
-then sorts above that (on 2048 points, one thread: k = 251 took 1.7x as long as k = 252,
-`benchmarks/topk_cost.py`); its answers are the same either way, ties to the lower index."""
+DISTANCES_OUTPUT = "distances"
+"""The ranking graph's output: (1, N, N) float32 distances between its N points, metres."""
+RANKING_THREADS = 2
+"""Threads a ranking splits its rows over: numpy's partition and sort leave the GIL, and the
+networks that wait for the lists have the cores to themselves meanwhile."""
+_RANKING = ThreadPoolExecutor(max_workers=RANKING_THREADS, thread_name_prefix="ranking")
+_LOW_32 = np.uint64(0xFFFFFFFF)
 
 
-def graph_request(graph_size: int, points: int) -> int:
-    """How many sorted neighbours to ask TopK for, to keep the first `graph_size` of: where the
-    heap is slower than selecting onnxruntime's smallest selection count (from about half that
-    count: on one thread, 2048 points, the heap took 86-109 ms for 208 and 59-61 for 128,
-    selection 61-62 for 252, the heap 45-46 for 96), that count; else `graph_size`."""
-    selection = math.floor(points**TOPK_SELECTION_EXPONENT) + 1
-    return selection if graph_size < selection <= 2 * graph_size else graph_size
+def nearest_sorted(distances: np.ndarray, count: int) -> np.ndarray:
+    """(M, count) int64: the columns of each row's `count` smallest entries of `distances`
+    (M, N) float32, all >= 0, nearest first, equal distances to the lower column (the order of
+    onnxruntime's TopK). A non-negative float32's bits order as its value, so one 64-bit key of
+    (distance, column) sorts by both at once; a row whose last kept distance also lies beyond
+    the partition's pick (a tie across the cut) is ranked again from the whole row."""
+    part = np.argpartition(distances, count - 1, axis=1)[:, :count]
+    flat = part + (np.arange(len(distances)) * distances.shape[1])[:, None]
+    ranked = _sorted_by_key(distances.ravel()[flat], part)
+    last = distances.ravel()[ranked[:, -1] + np.arange(len(distances)) * distances.shape[1]]
+    for row in np.flatnonzero((distances <= last[:, None]).sum(axis=1) > count):
+        columns = np.arange(distances.shape[1])[None]
+        ranked[row] = _sorted_by_key(distances[row][None], columns)[0, :count]
+    return ranked
+
+
+def _sorted_by_key(values: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """(M, K) `columns` reordered by (value, column) along each row; values (M, K) >= 0."""
+    bits = (values + np.float32(0.0)).view(np.uint32)  # + 0: a -0.0 sorts as 0.0
+    keys = (bits.astype(np.uint64) << np.uint64(32)) | columns.astype(np.uint64)
+    keys.sort(axis=1)
+    return (keys & _LOW_32).astype(np.int64)
 
 
 class NeighbourGraph:
-    """The ranking graph loaded once; `lists` is safe to call from several threads."""
+    """The distance graph loaded once; `lists` is safe to call from several threads."""
 
     def __init__(self, path: Path, options: ort.SessionOptions, providers: list[str]) -> None:
         """`options` and `providers`: the network session's own (threads, spinning, device)."""
         self.session = ort.InferenceSession(str(path), options, providers=providers)
+        outputs = [o.name for o in self.session.get_outputs()]
+        if outputs != [DISTANCES_OUTPUT]:
+            raise GraspdError(
+                f"{path}: gives {', '.join(outputs)}, not the '{DISTANCES_OUTPUT}' this service "
+                "ranks (a graph written by an earlier exporter): rewrite it with `graspd-export "
+                "--regraph CARD.json`"
+            )
 
     def lists(self, points_bin: np.ndarray, graph_size: int) -> np.ndarray:
         """(1, M, graph_size) int64: each of the M points' `graph_size` nearest points (itself
         first), sorted, ties to the lower index; M at least `graph_size`."""
         xyz = np.ascontiguousarray(points_bin[None, :, :3], dtype=np.float32)
-        count = np.array([graph_request(graph_size, len(points_bin))], dtype=np.int64)
-        return self.session.run(None, {"xyz": xyz, "count": count})[0][..., :graph_size]
+        distances = self.session.run(None, {"xyz": xyz})[0][0]
+        bounds = np.linspace(0, len(distances), RANKING_THREADS + 1).astype(int)
+        parts = _RANKING.map(
+            lambda a, b: nearest_sorted(distances[a:b], graph_size), bounds[:-1], bounds[1:]
+        )
+        return np.concatenate(list(parts))[None]

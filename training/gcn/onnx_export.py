@@ -11,8 +11,8 @@ Inputs and outputs, float32:
 - gripper, multi-angle head: `features` (1, N, 6), the unrotated cloud -> `affordance` (16, N),
   row k the probability of "good" for gripper angle k.
 A fast network also takes `neighbours` (1, N, graph size) int64: each point's sorted nearest
-points, ranked by its xyz graph, which is written beside it as its own file (NEIGHBOURS_FILE:
-`xyz` (1, N, 3) and `count` (1,) -> `neighbours` (1, N, count)), so that two networks of one
+points, ranked by the distances of a graph written beside it as its own file (NEIGHBOURS_FILE:
+`xyz` (1, N, 3) -> `distances` (1, N, N); the service sorts them), so that two networks of one
 cloud rank it once. N is dynamic: at least the graph size (208 for a suction network, 96 for a
 gripper network).
 """
@@ -29,7 +29,7 @@ from torch import nn
 
 from service.core.config import DEFAULT_NUM_POINTS
 from service.grasping.inference import default_features
-from service.grasping.neighbour_graph import NEIGHBOURS_FILE, NEIGHBOURS_INPUT
+from service.grasping.neighbour_graph import DISTANCES_OUTPUT, NEIGHBOURS_FILE, NEIGHBOURS_INPUT
 from training.gcn.deepgcn import DeepGCN, sorted_neighbours
 from training.gcn.train_gcn import MODEL_GOOD
 
@@ -58,15 +58,12 @@ class Affordance(nn.Module):
         return good[0].T if self.model.angles > 1 else good
 
 
-class NeighbourRanking(nn.Module):
-    """The fast variant's graph on its own: xyz (1, N, 3) -> (1, N, k) sorted neighbours."""
-
-    def __init__(self, example_count: int) -> None:
-        super().__init__()
-        self.example_count = example_count
+class NeighbourDistances(nn.Module):
+    """The fast variant's graph on its own: xyz (1, N, 3) -> (1, N, N) the distances its
+    sorted neighbours are ranked by (`sorted_neighbours`' arithmetic; the service sorts)."""
 
     def forward(self, xyz: torch.Tensor) -> torch.Tensor:
-        return sorted_neighbours(xyz, self.example_count)
+        return torch.cdist(xyz, xyz)
 
 
 def export(model: DeepGCN, effector: str, path: Path, points: int = DEFAULT_NUM_POINTS) -> Path:
@@ -99,33 +96,23 @@ def export(model: DeepGCN, effector: str, path: Path, points: int = DEFAULT_NUM_
 
 
 def export_neighbours(folder: Path) -> Path:
-    """Write the fast variant's graph to FOLDER/NEIGHBOURS_FILE: the distances and TopK the
-    networks were exported with, its k made an input (`count`), so that one file ranks for any
-    network and any graph size."""
+    """Write the fast variant's graph to FOLDER/NEIGHBOURS_FILE: the distances the networks'
+    neighbours were ranked by when exported, for any number of points; the service ranks them
+    (service.grasping.neighbour_graph), one file for every network and graph size."""
     path = folder / NEIGHBOURS_FILE
     folder.mkdir(parents=True, exist_ok=True)
     with torch.no_grad():
         torch.onnx.export(
-            NeighbourRanking(example_count=16),
+            NeighbourDistances(),
             (torch.rand(1, 400, 3),),
             str(path),
             input_names=["xyz"],
-            output_names=[NEIGHBOURS_INPUT],
-            dynamic_axes={"xyz": {1: "points"}, NEIGHBOURS_INPUT: {1: "points", 2: "count"}},
+            output_names=[DISTANCES_OUTPUT],
+            dynamic_axes={"xyz": {1: "points"}, DISTANCES_OUTPUT: {1: "points", 2: "points"}},
             opset_version=OPSET,
             dynamo=False,
         )
-    graph_model = onnx.load(str(path))
-    graph = graph_model.graph
-    (topk,) = [n for n in graph.node if n.op_type == "TopK"]
-    fixed = topk.input[1]
-    topk.input[1] = "count"
-    graph.input.append(onnx.helper.make_tensor_value_info("count", onnx.TensorProto.INT64, [1]))
-    unused = [n for n in graph.node if n.op_type == "Constant" and n.output[0] == fixed]
-    for node in unused:
-        graph.node.remove(node)
-    onnx.checker.check_model(graph_model)
-    onnx.save(graph_model, str(path))
+    onnx.checker.check_model(onnx.load(str(path)))
     return path
 
 

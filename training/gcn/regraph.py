@@ -127,15 +127,19 @@ def regraph(card_path: Path) -> tuple[ModelCard, float]:
     """Rewrite the card's ONNX file (and, for the fast variant, the neighbour ranking beside
     it) with today's exporter; the new card and the largest probability difference found.
     Leaves the files as they were when it exceeds REGRAPH_TOLERANCE."""
-    card = load_card(card_path)
+    card = load_card(card_path, graph_pinned=False)
     folder = card_path.parent
     old_path = folder / card.onnx.file
     model = network_of(card)
     model.load_state_dict(weights_from_onnx(old_path, model), strict=False)
     with tempfile.TemporaryDirectory() as tmp:
         new_path = store_half(export(model.eval(), card.effector, Path(tmp) / card.onnx.file))
-        old = AffordanceModel.from_card(card, folder)
         new = AffordanceModel(new_path, card.effector, card.head, card.features)
+        # the old file fed by the new ranking: an earlier exporter's ranking graph (TopK) is
+        # not one the service loads, and both rank the same lists
+        old = AffordanceModel(
+            old_path, card.effector, card.head, card.features, graph_path=new.graph_path
+        )
         worst = max(
             float(np.abs(old.scores(*cloud) - new.scores(*cloud)).max())
             for cloud in check_clouds(card)
