@@ -35,10 +35,10 @@ def nearest_sorted(distances: np.ndarray, count: int) -> np.ndarray:
     onnxruntime's TopK). A non-negative float32's bits order as its value, so one 64-bit key of
     (distance, column) sorts by both at once; a row whose last kept distance also lies beyond
     the partition's pick (a tie across the cut) is ranked again from the whole row."""
+    rows = np.arange(len(distances)) * distances.shape[1]  # each row's start, flattened
     part = np.argpartition(distances, count - 1, axis=1)[:, :count]
-    flat = part + (np.arange(len(distances)) * distances.shape[1])[:, None]
-    ranked = _sorted_by_key(distances.ravel()[flat], part)
-    last = distances.ravel()[ranked[:, -1] + np.arange(len(distances)) * distances.shape[1]]
+    ranked = _sorted_by_key(distances.ravel()[part + rows[:, None]], part)
+    last = distances.ravel()[ranked[:, -1] + rows]
     for row in np.flatnonzero((distances <= last[:, None]).sum(axis=1) > count):
         columns = np.arange(distances.shape[1])[None]
         ranked[row] = _sorted_by_key(distances[row][None], columns)[0, :count]

@@ -37,8 +37,8 @@ def weights_from_onnx(path: Path, model: DeepGCN) -> dict[str, torch.Tensor]:
     by the module in the name of the node that reads them: a MatMul's transposed weight, and
     each EdgeConv's BatchNorm as the scale and shift it folded to (mean 0 and variance 1 - eps
     give back exactly that scale and shift); a bias reshaped for the channels-first fusion, by
-    the stored weight whose product it is added to. GraspdError naming what is missing when the file
-    does not hold every weight."""
+    the stored weight whose product it is added to. GraspdError naming what is missing when
+    the file does not hold every weight."""
     graph = onnx.load(str(path)).graph
     arrays = {
         init.name.removesuffix(".float16"): numpy_helper.to_array(init).astype(np.float32)
