@@ -34,14 +34,15 @@ def nearest_sorted(distances: np.ndarray, count: int) -> np.ndarray:
     (M, N) float32, all >= 0, nearest first, equal distances to the lower column (the order of
     onnxruntime's TopK). A non-negative float32's bits order as its value, so one 64-bit key of
     (distance, column) sorts by both at once; a row whose last kept distance also lies beyond
-    the partition's pick (a tie across the cut) is ranked again from the whole row."""
+    the partition's pick (a tie across the cut) is ranked again from its whole row."""
     rows = np.arange(len(distances)) * distances.shape[1]  # each row's start, flattened
     part = np.argpartition(distances, count - 1, axis=1)[:, :count]
     ranked = _sorted_by_key(distances.ravel()[part + rows[:, None]], part)
     last = distances.ravel()[ranked[:, -1] + rows]
-    for row in np.flatnonzero((distances <= last[:, None]).sum(axis=1) > count):
-        columns = np.arange(distances.shape[1])[None]
-        ranked[row] = _sorted_by_key(distances[row][None], columns)[0, :count]
+    tied = np.flatnonzero((distances <= last[:, None]).sum(axis=1) > count)
+    if len(tied):  # e.g. a cloud sampled with replacement: its copies tie
+        columns = np.broadcast_to(np.arange(distances.shape[1]), (len(tied), distances.shape[1]))
+        ranked[tied] = _sorted_by_key(distances[tied], columns)[:, :count]
     return ranked
 
 
