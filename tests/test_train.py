@@ -117,19 +117,25 @@ def test_validation_keeps_the_best_weights_and_leaves_training_unchanged(tmp_pat
     last = train(data, run, config.model_copy(update={"validate_every": 2}))
     rows = list(csv.DictReader((run / "validation.csv").open()))
     assert [int(r["step"]) for r in rows] == [2, 4]
-    scores = [float(r["val_top1"]) for r in rows]
-    best_step = 4 if scores[1] >= scores[0] else 2
-    assert last["best"] == {"step": best_step, "top1": pytest.approx(max(scores), abs=1e-4)}
-    assert torch.load(run / "best.pt", weights_only=False)["step"] == best_step
+    # a 4-step network's best point on the one val scene may be neutral (which, depends on the
+    # CPU's arithmetic): nothing counted is logged empty and never the best
+    counted = [(float(r["val_top1"]), int(r["step"])) for r in rows if r["val_top1"] != ""]
 
     plain = torch.load(tmp_path / "plain" / "checkpoint.pt", weights_only=False)["model"]
     validated = torch.load(run / "checkpoint.pt", weights_only=False)["model"]
     for name, p in plain.items():  # validating changed nothing of the training itself
         assert torch.equal(p, validated[name]), name
     model, _ = load_model(run)  # the best weights, not the last
-    best = torch.load(run / "best.pt", weights_only=False)["model"]
+    if not counted:
+        assert last["best"] is None and not (run / "best.pt").exists()
+        kept = validated
+    else:
+        top1, best_step = max(counted)  # equal scores: the later step
+        assert last["best"] == {"step": best_step, "top1": pytest.approx(top1, abs=1e-4)}
+        assert torch.load(run / "best.pt", weights_only=False)["step"] == best_step
+        kept = torch.load(run / "best.pt", weights_only=False)["model"]
     for name, p in model.state_dict().items():
-        assert torch.equal(p, best[name]), name
+        assert torch.equal(p, kept[name]), name
 
 
 def test_validation_needs_a_val_split(tmp_path, tiny_dataset):
