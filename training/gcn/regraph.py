@@ -62,7 +62,7 @@ def weights_from_onnx(path: Path, model: DeepGCN) -> dict[str, torch.Tensor]:
             name = casts.get(name, name).removesuffix(".float16")
             if node.op_type == "Add" and name in folded and node.input[0] in weighted:
                 linear = weighted[node.input[0]].removeprefix(WEIGHT_PREFIX)
-                state[linear.replace(".weight", ".bias")] = folded[name].reshape(-1)
+                state[linear.removesuffix(".weight") + ".bias"] = folded[name].reshape(-1)
                 continue
             if name not in folded or not module:
                 continue
