@@ -4,10 +4,10 @@ base64 images, and multipart) and gRPC, for suction / gripper / both, with 1 and
 clients, on the bundled sample, the two-view real scene (arc-twocam) and the one-view real
 scene (arc-suction); then throughput at 2 and 4 clients for a range of --workers.
 
-In the same run, before the server starts: the CPU (model, flags), a float32 matmul peak, and
-each shipped network's isolated onnxruntime latency on the sampled points of each scene, so
-that the service's overhead over the bare networks is a ratio that the machine's speed does
-not move. The server is a real `graspd serve` process (its defaults, or the flags after --).
+In the same run, before the server starts: the CPU (model, flags), a float32 matmul peak
+(numpy's, and onnxruntime's, whose MLAS the networks run on), and each shipped network's
+isolated onnxruntime latency on the sampled points of each scene, so that the service's
+overhead over the bare networks is a ratio that the machine's speed does not move. The server is a real `graspd serve` process (its defaults, or the flags after --).
 
     python benchmarks/latency.py [--requests 30] [--scenes sample arc-twocam arc-suction]
         [--clients 1 2] [--workers 1 2 3] [-- SERVE FLAGS]
@@ -27,7 +27,11 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
-from model_speed import flops, matmul_peak  # the calibration every benchmark prints
+from model_speed import (  # the calibration every benchmark prints, and the networks' own
+    flops,
+    matmul_peak,
+    onnxruntime_matmul_peak,
+)
 from service_bench import Server, status_mib  # the same server process
 
 from service.api.schemas import DetectOptions, DetectRequest, DetectResponse
@@ -219,8 +223,7 @@ def main() -> int:
         if not folder.is_dir():
             raise SystemExit(f"scene {name}: {folder} not found (set GRASPD_REALDATA)")
 
-    peak_before = matmul_peak()
-    print(f"# {machine()}; float32 matmul peak {peak_before:.0f} GFLOP/s (measured now)")
+    print(f"# {machine()}; {_peaks()} (measured now)")
     print(f"\nisolated networks, median of {args.requests} onnxruntime calls:")
     isolated = isolated_networks(scenes, args.serve_flags, args.requests)
     requests = {
@@ -241,8 +244,17 @@ def main() -> int:
         _print_stage_table(rows)
         if args.workers:  # with the same flags: a cell scene first needs its profile
             _print_throughput(args.workers, flags, requests[(next(iter(scenes)), "both")])
-    print(f"\nfloat32 matmul peak at the end: {matmul_peak():.0f} GFLOP/s")
+    print(f"\nat the end: {_peaks()}")
     return 0
+
+
+def _peaks() -> str:
+    """numpy's float32 matmul (every benchmark's calibration) and onnxruntime's, which the
+    networks' products run on: their share of the peak is read against the latter."""
+    return (
+        f"float32 matmul peak {matmul_peak():.0f} GFLOP/s (numpy), "
+        f"{onnxruntime_matmul_peak():.0f} GFLOP/s (onnxruntime)"
+    )
 
 
 def _commission(scenes: dict[str, Path], cells: Path) -> str:

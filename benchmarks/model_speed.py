@@ -71,6 +71,32 @@ def matmul_peak(size: int = 2048, runs: int = 5) -> float:
     return best
 
 
+def onnxruntime_matmul_peak(size: int = 2048, runs: int = 5) -> float:
+    """GFLOP/s of a float32 MatMul in onnxruntime on every core, best of `runs`: the networks'
+    own matrix products (MLAS), which on some CPUs run at twice numpy's (OpenBLAS; an AMD EPYC
+    with AVX-512: 420 against 210-241), so a network's share of the peak is read against it.
+    Needs the `onnx` package (the training extras) to write the one-node graph."""
+    import onnxruntime as ort
+    from onnx import TensorProto, helper
+
+    square = [size, size]
+    graph = helper.make_graph(
+        [helper.make_node("MatMul", ["a", "b"], ["c"])],
+        "matmul",
+        [helper.make_tensor_value_info(n, TensorProto.FLOAT, square) for n in ("a", "b")],
+        [helper.make_tensor_value_info("c", TensorProto.FLOAT, square)],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
+    session = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+    a = np.random.default_rng(0).standard_normal((size, size), dtype=np.float32)
+    best = 0.0
+    for _ in range(runs):
+        start = time.perf_counter()
+        session.run(None, {"a": a, "b": a})
+        best = max(best, 2 * size**3 / (time.perf_counter() - start) / 1e9)
+    return best
+
+
 def measure_one(onnx_path: str, effector: str, head: str, n: int, runs: int) -> dict:
     """Latency and peak memory of one network, in this process (run as a child)."""
     from service.grasping.inference import AffordanceModel

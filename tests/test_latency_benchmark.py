@@ -23,6 +23,7 @@ def test_the_latency_benchmark_prints_every_row():
     assert out.returncode == 0, out.stderr[-3000:]
     text = out.stdout
     assert re.search(r"float32 matmul peak \d+ GFLOP/s", text)
+    assert re.search(r"\d+ GFLOP/s \(onnxruntime\)", text)  # the peak the networks run at
     assert re.search(r"- suction network \(suction\.onnx.*sample-cell \d+ ms", text)
     rows = [line.split(" | ") for line in text.splitlines() if line.startswith("| sample-cell |")]
     client_rows = [r for r in rows if len(r) == 8]
