@@ -7,7 +7,8 @@ scene (arc-suction); then throughput at 2 and 4 clients for a range of --workers
 In the same run, before the server starts: the CPU (model, flags), a float32 matmul peak
 (numpy's, and onnxruntime's, whose MLAS the networks run on), and each shipped network's
 isolated onnxruntime latency on the sampled points of each scene, so that the service's
-overhead over the bare networks is a ratio that the machine's speed does not move. The server is a real `graspd serve` process (its defaults, or the flags after --).
+overhead over the bare networks is a ratio that the machine's speed does not move. The server
+is a real `graspd serve` process (its defaults, or the flags after --).
 
     python benchmarks/latency.py [--requests 30] [--scenes sample arc-twocam arc-suction]
         [--clients 1 2] [--workers 1 2 3] [-- SERVE FLAGS]
