@@ -74,7 +74,7 @@ def matmul_peak(size: int = 2048, runs: int = 5) -> float:
 def onnxruntime_matmul_peak(size: int = 2048, runs: int = 5) -> float:
     """GFLOP/s of a float32 MatMul in onnxruntime on every core, best of `runs`: the networks'
     own matrix products (MLAS), which on some CPUs run at twice numpy's (OpenBLAS; an AMD EPYC
-    with AVX-512: 420 against 210-241), so a network's share of the peak is read against it.
+    with AVX-512: 420-481 against 189-261), so a network's share of the peak is read against it.
     Needs the `onnx` package (the training extras) to write the one-node graph."""
     import onnxruntime as ort
     from onnx import TensorProto, helper

@@ -4,7 +4,7 @@ request read the same sampled xyz, so they share one list instead of each rankin
 N x N distances. The distances come from a graph of their own (`NEIGHBOURS_FILE`, beside the
 cards: the arithmetic the networks were exported with); the ranking is numpy's, a partition and
 a sort of each row's nearest, its rows split over RANKING_THREADS (onnxruntime's TopK took
-35-50 ms for 2048 points on two threads, this 15-20)."""
+35-53 ms for 2048 points on two threads, this 13-22)."""
 
 from __future__ import annotations
 
