@@ -8,6 +8,9 @@ import pytest
 from service.api.schemas import AvoidRegion, Vector3
 from service.core.config import (
     GRIPPER_TIP_CLEARANCE_M,
+    OVERSHADOW_CELL_M,
+    OVERSHADOW_RADIUS_M,
+    OVERSHADOW_SCALE_M,
     PILE_TOP_WEIGHT_ON_FLOOR,
     SUPPORT_CLEARANCE_M,
     SuctionCup,
@@ -310,6 +313,24 @@ def test_the_gripper_baseline_prefers_the_top_of_the_pile():
     assert low == pytest.approx(high * (floor + (1 - floor) * 0.03 / 0.05))
 
 
+def test_a_part_with_another_lying_over_it_is_overshadowed():
+    """A 10 mm plate on the floor with a 30 mm bar lying across its middle: the plate beside the
+    bar has the bar 30 mm above it (the part a neighbour rests on, often pinned), the plate far
+    from the bar and the bar's top have nothing above them; the weight falls with it."""
+    from service.grasping.baseline import overshadow_m, overshadow_weight
+
+    xy = np.random.default_rng(0).uniform([-0.25, -0.15], [0.25, 0.15], (40_000, 2))
+    on_bar = np.abs(xy[:, 0]) < 0.02
+    cloud = np.column_stack([xy, np.where(on_bar, 0.04, 0.01)])
+    query = np.array([[0.04, 0.0, 0.01], [0.2, 0.0, 0.01], [0.0, 0.05, 0.04]])
+    beside, far, top = overshadow_m(cloud, query, BIN, OVERSHADOW_RADIUS_M, OVERSHADOW_CELL_M)
+    assert beside == pytest.approx(0.03)
+    assert far == 0.0 and top == 0.0
+    weight = overshadow_weight(cloud, query, BIN)
+    assert weight[1] == weight[2] == 1.0
+    assert weight[0] == pytest.approx(np.exp(-0.03 / OVERSHADOW_SCALE_M))
+
+
 def test_both_end_effectors_scored_side_by_side_give_what_each_gives_alone():
     """The second end effector is scored on another thread beside the first, each network on
     its one-thread session (BESIDE_THREADS): the answer for both is each one's grasps, merged
@@ -362,13 +383,14 @@ def test_a_failing_end_effector_beside_the_first_fails_the_request(monkeypatch):
 
 def test_the_hybrid_scorer_is_the_network_times_the_baseline():
     """`hybrid`: each sampled point's score is the network's raw score times the baseline's
-    (which carries the pile-top weight), for either end effector; the answer names the scorer
-    and the network, and the grasps are ranked by those scores."""
+    (which carries the pile-top weight), for either end effector, the gripper's times its
+    overshadow weight; the answer names the scorer and the network, and the grasps are ranked
+    by those scores."""
     from pathlib import Path
 
     from service.client import load_request
     from service.core.scene import sample_scene_dir
-    from service.grasping.baseline import gripper_scores_on, suction_scores
+    from service.grasping.baseline import gripper_scores_on, overshadow_weight, suction_scores
     from service.grasping.detector import Detector, scene_from_request
     from service.perception.heightmap import occupancy_heightmap
     from service.perception.pipeline import preprocess
@@ -390,7 +412,8 @@ def test_the_hybrid_scorer_is_the_network_times_the_baseline():
     grid, height = occupancy_heightmap(result.points_bin, result.bin_size_m)
     baselines = {
         "suction": suction_scores(result.points_bin, result.normals_bin, i, cup),
-        "gripper": gripper_scores_on(grid, height, points, gripper),
+        "gripper": gripper_scores_on(grid, height, points, gripper)
+        * overshadow_weight(result.points_bin, points, result.bin_size_m),
     }
     above = points[:, 2] > SUPPORT_CLEARANCE_M
     for effector, baseline in baselines.items():

@@ -172,6 +172,22 @@ def test_the_gripper_verdict_does_not_depend_on_the_bin_frame_turn(theta):
     assert v.success
 
 
+def test_a_picks_report_names_every_split_it_may_judge():
+    """The report's table says which split each row is, the train split of a dataset of
+    another seed (scenes to choose the service's rules on) included, and an empty one reads
+    n/a rather than failing."""
+    from training.eval.picks import PICK_SPLITS, markdown, summarize
+
+    empty = {"summary": summarize([]), "scenes": []}
+    report = {"url": "http://127.0.0.1:1", "top_k": 5, "results": {"gripper": {}}}
+    report["results"]["gripper"] = {split: empty for split in PICK_SPLITS}
+    text = markdown(report)
+    assert "train" in PICK_SPLITS
+    for label in PICK_SPLITS.values():
+        assert f"| gripper | {label} |" in text
+    assert "n/a" in text
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("transport", ["http", "grpc"])
 def test_graspd_eval_picks_judges_a_running_servers_grasps(

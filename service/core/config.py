@@ -30,6 +30,17 @@ PILE_TOP_WEIGHT_ON_FLOOR = 0.5
 """Every learned or baseline score is weighted from this at the floor to 1 at the cloud's
 highest point: a part under others is often pinned (the suction baseline's weight from the
 start; rising from 0 instead picked no more on the validation split, docs/picks.md)."""
+OVERSHADOW_RADIUS_M = 0.05
+"""A gripper grasp is weighted down by how far the cloud within this of it (seen from above)
+stands above it: a part another lies over is often pinned, and fingers beside a taller
+neighbour hit it (5 and 8 cm, scales of 1 and 2 cm picked alike on generated scenes of another
+seed; for the cup the weight picked less: it traded pinned parts for small tops that do not
+seal, docs/picks.md)."""
+OVERSHADOW_SCALE_M = 0.02
+"""The overshadow weight is exp(-(height of the cloud above the grasp) / this)."""
+OVERSHADOW_CELL_M = 0.01
+"""Cells of the top view the overshadowing is read on: a part's scale, not the 2 mm
+heightmap's, so it costs a few milliseconds."""
 SQUARE_BIN_M = 0.02
 """A bin whose length and width differ by less than this is square to the robot: its pose is
 the same modulo a quarter turn (the rival distance cannot tell the two apart)."""

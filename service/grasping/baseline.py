@@ -8,6 +8,8 @@ service's fallback when no model is there. Arrays in, arrays out; bin frame, met
   some opening up to the maximum, reach down far enough without touching anything; high in
   the pile.
 - Hybrid: a network's scores times the baseline's (the `hybrid` scorer policy).
+- The weights every gripper score gets in the service: towards the top of the pile, and down
+  where the cloud around a grasp stands above it (overshadowed).
 """
 
 from __future__ import annotations
@@ -15,7 +17,14 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import maximum_filter
 
-from service.core.config import PILE_TOP_WEIGHT_ON_FLOOR, SuctionCup, TwoFingerGripper
+from service.core.config import (
+    OVERSHADOW_CELL_M,
+    OVERSHADOW_RADIUS_M,
+    OVERSHADOW_SCALE_M,
+    PILE_TOP_WEIGHT_ON_FLOOR,
+    SuctionCup,
+    TwoFingerGripper,
+)
 from service.grasping.grasp_geometry import cup_patches
 from service.grasping.gripper_angles import GRIPPER_ANGLES, closing_direction, gripper_angle_rad
 from service.perception.heightmap import HeightmapGrid, occupancy_heightmap, sample_nearest
@@ -118,3 +127,36 @@ def gripper_scores_on(
         scores[k, peak] = best
     scores *= pile_top_weight(p[:, 2], float(np.max(height[np.isfinite(height)], initial=0.0)))
     return np.concatenate([scores, scores]) if half != n else scores
+
+
+def overshadow_m(
+    points_bin: np.ndarray,
+    query_bin: np.ndarray,
+    bin_size_m: tuple[float, float, float],
+    radius_m: float,
+    cell_m: float,
+) -> np.ndarray:
+    """(M,) metres by which the highest point of the cloud within `radius_m` of each query
+    point (a square of `cell_m` cells, seen from above) stands above it: 0 on a local top,
+    large for a part with another lying over it. points_bin (N, 3), query_bin (M, 3)."""
+    grid = HeightmapGrid(bin_size_m[0], bin_size_m[1], cell_m)
+    rows, cols = grid.shape
+
+    def cells(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        uv = np.rint(grid.to_pixel(p[:, :2])).astype(np.int64)
+        return np.clip(uv[:, 1], 0, rows - 1), np.clip(uv[:, 0], 0, cols - 1)
+
+    top = np.full((rows, cols), -np.inf)
+    np.maximum.at(top, cells(points_bin), points_bin[:, 2])
+    reach = 2 * int(np.ceil(radius_m / cell_m)) + 1
+    around = maximum_filter(top, size=reach, mode="constant", cval=-np.inf)
+    return np.maximum(around[cells(query_bin)] - query_bin[:, 2], 0.0)
+
+
+def overshadow_weight(
+    points_bin: np.ndarray, query_bin: np.ndarray, bin_size_m: tuple[float, float, float]
+) -> np.ndarray:
+    """(M,) in (0, 1]: exp(-overshadow_m / OVERSHADOW_SCALE_M) within OVERSHADOW_RADIUS_M, 1 on
+    a local top."""
+    above = overshadow_m(points_bin, query_bin, bin_size_m, OVERSHADOW_RADIUS_M, OVERSHADOW_CELL_M)
+    return np.exp(-above / OVERSHADOW_SCALE_M)

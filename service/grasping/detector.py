@@ -71,6 +71,7 @@ from service.core.scene import (
 from service.grasping.baseline import (
     gripper_scores_on,
     hybrid_scores,
+    overshadow_weight,
     pile_top_weight,
     suction_scores,
 )
@@ -536,6 +537,8 @@ class Detector:
             scores = rng.random((GRIPPER_ANGLES, len(points)))
         else:
             scores = baseline()
+        if "gripper" not in self.random:  # the control stays uniform
+            scores = scores * overshadow_weight(result.points_bin, points, result.bin_size_m)
         scores = np.where(points[:, 2] > SUPPORT_CLEARANCE_M, scores, 0.0)  # never the support
         flat = np.argsort(-scores.ravel(), kind="stable")[:CANDIDATES]
         flat = flat[scores.ravel()[flat] > 0]

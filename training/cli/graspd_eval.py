@@ -28,7 +28,7 @@ from training.eval.evaluate import (
     hybrid_method,
     run_method,
 )
-from training.eval.picks import TOOLS
+from training.eval.picks import PICK_SPLITS, TOOLS
 from training.eval.precision_report import write_report
 from training.gcn.train_config import GripperLabels
 
@@ -270,7 +270,13 @@ def _picks_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--data", type=Path, required=True, help="dataset folder (manifest.json)")
     _add_server_option(p)
-    p.add_argument("--splits", nargs="+", choices=sorted(EVAL_SPLITS), default=sorted(SPLIT_NAMES))
+    p.add_argument(
+        "--splits",
+        nargs="+",
+        choices=sorted(PICK_SPLITS),
+        default=sorted(SPLIT_NAMES),
+        help="splits judged: " + "; ".join(f"{k}: {v}" for k, v in sorted(PICK_SPLITS.items())),
+    )
     _add_effector_option(
         p,
         list(END_EFFECTORS),

@@ -34,6 +34,13 @@ TOOLS = (*END_EFFECTORS, "both")
 """What a cell holds: one end effector, or both (it takes the answer's grasps over both in
 their rank order, whichever end effector each is)."""
 
+PICK_SPLITS = {
+    **EVAL_SPLITS,
+    "train": "train (only of a dataset of another seed, which no network learned from)",
+}
+"""Splits `graspd-eval picks` judges: the evaluation's, and the train split of a dataset
+generated with another seed, scenes to choose the service's rules on."""
+
 
 def effectors_of(tool: str) -> list[str]:
     """The end effectors a cell holding `tool` (TOOLS) asks for."""
@@ -157,7 +164,7 @@ def markdown(report: dict) -> str:
             interval = "" if low_high is None else f" [{low_high[0]:.2f}, {low_high[1]:.2f}]"
             failures = ", ".join(f"{k} {v}" for k, v in s["top1_failures"].items()) or "-"
             lines.append(
-                f"| {effector} | {EVAL_SPLITS[split]} | {', '.join(s['scorers'])} | "
+                f"| {effector} | {PICK_SPLITS[split]} | {', '.join(s['scorers'])} | "
                 f"{s['scenes']} | {_pc(s['top1_success'])}{interval} | "
                 f"{_pc(s['top1_success_answered'])} | {_pc(s['top5_grasps_success'])} | "
                 f"{_pc(s['top5_any_success'])} | {s['refused']} / {s['no_grasp']} | {failures} |"
