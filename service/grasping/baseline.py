@@ -8,8 +8,8 @@ service's fallback when no model is there. Arrays in, arrays out; bin frame, met
   some opening up to the maximum, reach down far enough without touching anything; high in
   the pile.
 - Hybrid: a network's scores times the baseline's (the `hybrid` scorer policy).
-- The weights every gripper score gets in the service: towards the top of the pile, and down
-  where the cloud around a grasp stands above it (overshadowed).
+- Weights: towards the top of the pile (every score), and for the gripper down where the
+  cloud around a grasp stands above it (overshadowed; applied by the service's detector).
 """
 
 from __future__ import annotations
