@@ -27,7 +27,12 @@ from service.core.config import (
 )
 from service.grasping.grasp_geometry import cup_patches
 from service.grasping.gripper_angles import GRIPPER_ANGLES, closing_direction, gripper_angle_rad
-from service.perception.heightmap import HeightmapGrid, occupancy_heightmap, sample_nearest
+from service.perception.heightmap import (
+    HeightmapGrid,
+    heightmap,
+    occupancy_heightmap,
+    sample_nearest,
+)
 
 
 def suction_scores(
@@ -140,17 +145,12 @@ def overshadow_m(
     point (a square of `cell_m` cells, seen from above) stands above it: 0 on a local top,
     large for a part with another lying over it. points_bin (N, 3), query_bin (M, 3)."""
     grid = HeightmapGrid(bin_size_m[0], bin_size_m[1], cell_m)
-    rows, cols = grid.shape
-
-    def cells(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        uv = np.rint(grid.to_pixel(p[:, :2])).astype(np.int64)
-        return np.clip(uv[:, 1], 0, rows - 1), np.clip(uv[:, 0], 0, cols - 1)
-
-    top = np.full((rows, cols), -np.inf)
-    np.maximum.at(top, cells(points_bin), points_bin[:, 2])
+    top, _ = heightmap(points_bin, np.zeros_like(points_bin), grid)
     reach = 2 * int(np.ceil(radius_m / cell_m)) + 1
-    around = maximum_filter(top, size=reach, mode="constant", cval=-np.inf)
-    return np.maximum(around[cells(query_bin)] - query_bin[:, 2], 0.0)
+    around = maximum_filter(
+        np.nan_to_num(top, nan=-np.inf), size=reach, mode="constant", cval=-np.inf
+    )
+    return np.maximum(sample_nearest(around, grid.to_pixel(query_bin[:, :2])) - query_bin[:, 2], 0)
 
 
 def overshadow_weight(
