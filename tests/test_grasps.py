@@ -169,6 +169,26 @@ def test_a_finger_on_a_sloping_face_slips():
         assert bool(opening.holds(gripper.friction)[0]) is held
 
 
+def test_the_friction_margin_falls_from_square_faces_to_the_cones_edge():
+    """A box square to the fingers has its faces well inside the friction cone (margin near
+    1); turned 15 degrees it holds with less margin; turned 45 degrees (a corner under each
+    finger, beyond the 26.6 degree cone) it has none. A grasp too shallow to be measured has
+    none either."""
+    gripper = TwoFingerGripper()
+    margins = []
+    for angle_deg in (0.0, 15.0, 45.0):
+        grid, height = _turned_box(np.radians(angle_deg))
+        contact = np.array([[0.0, 0.0, 0.04]])
+        opening = gripper_opening(height, grid, contact, np.zeros(1), gripper)
+        margins.append(float(opening.friction_margin(gripper.friction)[0]))
+    assert margins[0] > 0.9
+    assert 0.0 < margins[1] < margins[0]
+    assert margins[2] == 0.0
+    grid, height = _turned_box(0.0, height_m=0.004)  # shallower than the least grip depth
+    opening = gripper_opening(height, grid, np.array([[0.0, 0.0, 0.004]]), np.zeros(1), gripper)
+    assert opening.friction_margin(gripper.friction)[0] == 0.0
+
+
 def test_fingertips_stop_above_the_surface_under_them():
     gripper = TwoFingerGripper()
     grid, height = _box_heightmap(0.03, 0.05)

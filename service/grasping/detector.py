@@ -545,6 +545,7 @@ class Detector:
         k, m = np.divmod(flat, scores.shape[1])
         contact = points[m].astype(np.float64)
         theta = gripper_angle_rad(k, GRIPPER_ANGLES).astype(np.float64)
+        ranked = scores.ravel()[flat]  # each candidate's score, then times its friction margin
         centre, width = np.zeros((0, 3)), np.zeros(0)
         clear, kept = np.zeros(0, dtype=bool), []
         dropped = DropCounts()
@@ -560,16 +561,20 @@ class Detector:
                 workspace=None if workspace is None else workspace.contains(contact[batch]),
                 avoid=avoid.outside(opening.centre_bin),
             )
+            if "gripper" not in self.random:  # the control stays uniform
+                ranked[batch] = ranked[batch] * opening.friction_margin(gripper.friction)
             centre = np.concatenate([centre, opening.centre_bin])
             width = np.concatenate([width, opening.width_m])
             clear = np.concatenate([clear, ok])
-            kept = spread_out(centre, np.flatnonzero(clear), spacing, top_k)
+            measured = np.flatnonzero(clear)  # re-ranked among the candidates measured so far
+            order = measured[np.argsort(-ranked[measured], kind="stable")]
+            kept = spread_out(centre, order, spacing, top_k)
             if len(kept) == top_k:
                 break
         poses = [
             GraspPose(
                 "gripper",
-                float(scores[k[j], m[j]]),
+                float(ranked[j]),
                 make_transform(gripper_rotation(theta[j]), centre[j]),
                 contact[j],
                 angle_index=int(k[j]),

@@ -139,10 +139,25 @@ class GripperOpening:
         """(M,) True where both contact faces lie within the friction cone of the closing
         line: the angle between a face's normal and the closing line, from its angle seen from
         above and its slope, is at most atan(friction)."""
+        measured, cosine = self._face_cosine()
+        return measured & (cosine >= np.cos(np.arctan(friction)))
+
+    def friction_margin(self, friction: float) -> np.ndarray:
+        """(M,) how far inside the friction cone the worse contact face lies: 1 where both
+        faces are square to the closing line, 0 at the cone's edge and beyond or where not
+        measured. Faces read on 2 mm cells from above cannot show an overhang or a corner
+        finer than a cell, so one measured near the edge is often beyond it (docs/picks.md)."""
+        measured, cosine = self._face_cosine()
+        cos_cone = np.cos(np.arctan(friction))
+        return np.where(measured, np.clip((cosine - cos_cone) / (1.0 - cos_cone), 0.0, 1.0), 0.0)
+
+    def _face_cosine(self) -> tuple[np.ndarray, np.ndarray]:
+        """(M,) whether both faces were measured, and (M,) the cosine between the worse face's
+        normal and the closing line (1 where not measured)."""
         measured = np.isfinite(self.face_angle_rad) & np.isfinite(self.face_tilt_rad)
         angle = np.where(measured, self.face_angle_rad, 0.0)
         tilt = np.where(measured, self.face_tilt_rad, 0.0)
-        return measured & (np.cos(angle) * np.cos(tilt) >= np.cos(np.arctan(friction)))
+        return measured, np.cos(angle) * np.cos(tilt)
 
 
 def gripper_opening(
