@@ -122,9 +122,12 @@ def copy_models(folder: Path, keep_calibration: bool = False) -> Path:
     return folder
 
 
-def picks_report(version: str, scorer: str = "model", splits: tuple = ("val",)) -> dict:
+def picks_report(
+    version: str, scorer: str = "model", splits: tuple = ("val",), seed: int = 0
+) -> dict:
     """A picks.json as graspd-eval picks writes it: 80 judged suction grasps, those scored
-    above 0.4 picked."""
+    above 0.4 picked, on a dataset generated with `seed` (the shipped networks learned from
+    seed 0)."""
     rng = np.random.default_rng(0)
     scenes = []
     for i in range(16):
@@ -137,6 +140,7 @@ def picks_report(version: str, scorer: str = "model", splits: tuple = ("val",)) 
     return {
         "top_k": 5,
         "code_version": "test",
+        "generator_seeds": {"known": seed, "novel": seed},
         "results": {"suction": {split: {"summary": summary, "scenes": scenes} for split in splits}},
     }
 
@@ -225,3 +229,42 @@ def test_a_server_ranks_both_end_effectors_by_pick_rate_and_warns_without_one(
         sample_scene, DetectOptions(end_effectors=["gripper"], top_k=2)
     )
     assert not any("pick calibration" in w for w in alone.warnings)
+
+
+def test_calibrate_reads_several_reports_as_one(tmp_path, capsys):
+    """The fitted split from one report and the other part sets from another, as a fit on a
+    dataset of another seed reads them; the same split of an end effector in two reports,
+    reports of different top-k, and a file that is no report are refused by name. So is a
+    train split the network learned from, or one whose dataset the report does not name."""
+    models = copy_models(tmp_path / "models")
+    version = load_card(models / "suction.json").onnx.sha256[:12]
+    seed1, data = tmp_path / "seed1.json", tmp_path / "data.json"
+    seed1.write_text(json.dumps(picks_report(version, splits=("train",), seed=1)))
+    data.write_text(json.dumps(picks_report(version, splits=("calibration", "test1"))))
+    args = ["calibrate", "--models", str(models), "--split", "train", "--held-out", "test1"]
+    assert graspd_eval([*args, "--picks", str(seed1), str(data)]) == 0
+    fitted = load_card(models / "suction.json").pick_calibration["model"]
+    assert fitted.split == "train" and fitted.grasps == 80
+    assert "of 16 train scenes of a dataset no network learned from" in fitted.describe()
+    assert [b.other_part_sets["calibration"].grasps for b in fitted.blocks] == [31, 49]
+    assert "| calibration | test1 |" in capsys.readouterr().out
+
+    assert graspd_eval([*args, "--picks", str(seed1), str(seed1)]) == 2
+    assert "suction train is in another report too" in capsys.readouterr().err
+    other = picks_report(version, splits=("calibration",))
+    other["top_k"] = 3
+    data.write_text(json.dumps(other))
+    assert graspd_eval([*args, "--picks", str(seed1), str(data)]) == 2
+    assert "top 3 grasps, the others' 5" in capsys.readouterr().err
+    data.write_text(json.dumps({"scenes": []}))
+    assert graspd_eval([*args, "--picks", str(seed1), str(data)]) == 2
+    assert "not a picks report" in capsys.readouterr().err
+
+    learned = picks_report(version, splits=("train",), seed=0)
+    seed1.write_text(json.dumps(learned))
+    assert graspd_eval([*args, "--picks", str(seed1)]) == 2
+    assert "generated with known seed 0, which the network suction" in capsys.readouterr().err
+    del learned["generator_seeds"]
+    seed1.write_text(json.dumps(learned))
+    assert graspd_eval([*args, "--picks", str(seed1)]) == 2
+    assert "does not say which dataset the scenes are from" in capsys.readouterr().err

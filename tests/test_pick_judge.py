@@ -204,6 +204,8 @@ def test_graspd_eval_picks_judges_a_running_servers_grasps(
     argv += ["--effector", "suction", "gripper", "both"]
     assert main([*argv, "--splits", "test1", "--out", str(out)]) == 0
     report = json.loads((out / "picks.json").read_text())
+    manifest = json.loads((tiny_dataset / "manifest.json").read_text())
+    assert report["generator_seeds"] == {k: v["seed"] for k, v in manifest["sets"].items()}
     # the server's defaults: the suction network, the gripper hybrid (see ServerSettings)
     for effector, scorer in (("suction", "model"), ("gripper", "hybrid")):
         entry = report["results"][effector]["test1"]

@@ -1,7 +1,8 @@
 """Pick calibration: a scorer's raw score turned into the share of grasps scored like it that
-picked when measured (`graspd-eval calibrate`, on the validation split's judged grasps through
-the running service; the same score ranges read on parts of other families, the calibration
-split, say how far that share moves for other parts). The suction network's probability and the
+picked when measured (`graspd-eval calibrate`, on judged grasps through the running service:
+the validation split, or the train split of a dataset of a seed no network learned from; the
+same score ranges read on parts of other families, the calibration split, say how far that
+share moves for other parts). The suction network's probability and the
 gripper hybrid's product are on different scales; their pick rates are on one, so an answer
 holding both end effectors can rank them against each other. Kept in the model card of the
 network it was measured for."""
@@ -14,6 +15,10 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from service.core.proportion import wilson
+
+SPLIT_WORDS = {"train": "train scenes of a dataset no network learned from"}
+"""How an answer names a fitted split where its bare name would mislead: calibrate fits a train
+split only when its dataset's seeds are not those the network learned from."""
 
 CalibratedScorer = Literal["model", "hybrid"]
 """The scorers a card can carry a calibration for: its network alone, or times the baseline."""
@@ -120,6 +125,7 @@ class PickCalibration(_Strict):
         others = sorted({name for b in self.blocks for name in b.other_part_sets})
         return (
             f"pick rate measured on {self.grasps} judged grasps (the top {self.top_k} of "
-            f"{self.scenes} {self.split} scenes; {self.judge}), {len(self.blocks)} score blocks"
+            f"{self.scenes} {SPLIT_WORDS.get(self.split, self.split + ' scenes')}; {self.judge}), "
+            f"{len(self.blocks)} score blocks"
             + (f"; low-high also spans the {', '.join(others)} parts" if others else "")
         )

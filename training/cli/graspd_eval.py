@@ -312,7 +312,15 @@ def _calibrate_parser(sub: argparse._SubParsersAction) -> None:
         "end effectors by pick rate and returns each grasp's rate with where it may lie.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--picks", type=Path, required=True, help="picks.json of graspd-eval picks")
+    p.add_argument(
+        "--picks",
+        type=Path,
+        nargs="+",
+        required=True,
+        help="picks.json of graspd-eval picks; several are read as one (for example the train "
+        "split of a dataset of another seed, and this dataset's calibration split), each split "
+        "of an end effector in one of them",
+    )
     p.add_argument("--models", type=Path, required=True, help="folder of the cards to update")
     p.add_argument(
         "--split",
@@ -342,21 +350,27 @@ def _run_calibrate(args: argparse.Namespace) -> int:
         calibrations_from_report,
         held_out,
         markdown,
+        merged_reports,
+        refuse_learned_scenes,
         write_calibrations,
     )
 
-    try:
-        report = json.loads(args.picks.read_text())
-    except (OSError, ValueError) as exc:
-        raise GraspdError(f"--picks {args.picks}: not a readable picks report ({exc})") from None
+    reports = []
+    for path in args.picks:
+        try:
+            reports.append((str(path), json.loads(path.read_text())))
+        except (OSError, ValueError) as exc:
+            raise GraspdError(f"--picks {path}: not a readable picks report ({exc})") from None
+    report = merged_reports(reports)
     read_in = sorted({args.split, *args.other_parts} & set(args.held_out))
     if read_in:
         raise GraspdError(f"--held-out {read_in[0]}: a split read into the fit is not held out")
+    refuse_learned_scenes(report, args.split, args.models)
     fitted = calibrations_from_report(report, args.split, args.other_parts)
     if not fitted:
         raise GraspdError(
-            f"--picks {args.picks}: no {args.split} scenes scored by a network (model or "
-            "hybrid): nothing to calibrate"
+            f"--picks {' '.join(map(str, args.picks))}: no {args.split} scenes scored by a "
+            "network (model or hybrid): nothing to calibrate"
         )
     cards = write_calibrations(fitted, args.models)
     held = {

@@ -55,3 +55,12 @@ def dataset_end_effectors(data: Path) -> EndEffectorConfig:
     return EndEffectorConfig.model_validate(
         json.loads(manifest.read_text())["generator"]["end_effectors"]
     )
+
+
+def generator_seeds(data: Path) -> dict[str, int]:
+    """The base seed of each part set a dataset folder was generated with (its manifest's);
+    empty for a folder without one."""
+    manifest = data / MANIFEST_FILE
+    if not manifest.exists():
+        return {}
+    return {name: int(s["seed"]) for name, s in json.loads(manifest.read_text())["sets"].items()}

@@ -83,6 +83,58 @@ def fit_blocks(scores: np.ndarray, picked: np.ndarray, min_grasps: int) -> list[
     ]
 
 
+def merged_reports(reports: list[tuple[str, dict]]) -> dict:
+    """Several picks reports (file name, report) as one: their results side by side per end
+    effector and split, so that a fit can read one dataset's split and another's other part
+    sets. A split of an end effector in two reports, or reports of different top-k, is an
+    error: which scenes a rate stands on must be plain."""
+    merged: dict = {"results": {}}
+    for name, report in reports:
+        if not isinstance(report, dict) or not {"results", "top_k"} <= report.keys():
+            raise GraspdError(f"{name}: not a picks report (no results or top_k)")
+        if merged.setdefault("top_k", report["top_k"]) != report["top_k"]:
+            raise GraspdError(
+                f"{name}: top {report['top_k']} grasps, the others' {merged['top_k']}"
+            )
+        for effector, by_split in report["results"].items():
+            have = merged["results"].setdefault(effector, {})
+            clash = sorted(set(have) & set(by_split))
+            if clash:
+                raise GraspdError(f"{name}: {effector} {clash[0]} is in another report too")
+            seeds = report.get("generator_seeds")
+            have.update({split: {**e, "generator_seeds": seeds} for split, e in by_split.items()})
+    versions = {r.get("code_version", "unknown") for _, r in reports}
+    merged["code_version"] = "; ".join(sorted(versions))
+    return merged
+
+
+def refuse_learned_scenes(report: dict, split: str, models: Path) -> None:
+    """GraspdError where `split` is train and an end effector's train scenes in the (merged)
+    `report` come from a dataset generated with a seed its network in `models` learned from:
+    rates fitted on the scenes a network was trained on overstate what it picks."""
+    if split != "train":
+        return
+    cards = find_cards(models)
+    for effector, by_split in report["results"].items():
+        entry, card = by_split.get(split), cards.get(effector)
+        if effector not in END_EFFECTORS or not entry or card is None:
+            continue
+        seeds = entry.get("generator_seeds")
+        if seeds is None:
+            raise GraspdError(
+                f"{effector} train: the report does not say which dataset the scenes are from; "
+                "judge them again with this version of graspd-eval picks"
+            )
+        learned = card.training.data.generator_seeds
+        for part_set, seed in sorted(seeds.items()):
+            if learned.get(part_set) == seed:
+                raise GraspdError(
+                    f"{effector} train: generated with {part_set} seed {seed}, which the "
+                    f"network {card.name} learned from: fit on val, or on the train split of a "
+                    "dataset of another seed (graspd-data generate --seed)"
+                )
+
+
 def calibrations_from_report(
     report: dict, split: str, others: list[str], min_grasps: int = MIN_BLOCK_GRASPS
 ) -> dict[str, tuple[str, str, PickCalibration]]:

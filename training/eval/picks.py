@@ -23,7 +23,12 @@ from service.core.version import code_version, source_digest
 from service.grasping.detector import pose_matrix
 from service.grasping.drawing import draw_grasps, project
 from service.grasping.grasp_geometry import GraspPose
-from training.data.dataset import EVAL_SPLITS, dataset_end_effectors, folders_by_split
+from training.data.dataset import (
+    EVAL_SPLITS,
+    dataset_end_effectors,
+    folders_by_split,
+    generator_seeds,
+)
 from training.eval.pick_judge import CAUSES, JudgeRules, judge_grasp
 from training.progress import Progress
 from training.sim.truth import SceneTruth
@@ -128,6 +133,7 @@ def run_picks(
         "url": url,
         "top_k": TOP_K,
         "code_version": f"{code_version()}, service source {source_digest('service')}",
+        "generator_seeds": generator_seeds(data),
         "results": {},
     }
     for effector in effectors:

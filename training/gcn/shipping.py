@@ -22,7 +22,7 @@ from service.grasping.model_card import (
     TrainingData,
     onnx_file,
 )
-from training.data.dataset import MANIFEST_FILE, SPLIT_NAMES, folders_by_split
+from training.data.dataset import MANIFEST_FILE, SPLIT_NAMES, folders_by_split, generator_seeds
 from training.eval.evaluate import evaluate_on_splits, onnx_method
 from training.eval.precision_report import write_report
 from training.gcn.onnx_export import OPSET, export, store_half
@@ -157,7 +157,7 @@ def ship(
     manifest = json.loads(manifest_path.read_text())
     trained_on = TrainingData(
         format=manifest["format"],
-        generator_seeds={k: v["seed"] for k, v in manifest["sets"].items()},
+        generator_seeds=generator_seeds(data),
         scenes={k: len(v) for k, v in sorted(by_split.items())},
         parts={k: v["parts"] for k, v in manifest["sets"].items()},
         code_version=manifest["code_version"],
