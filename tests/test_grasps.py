@@ -354,7 +354,8 @@ def test_a_part_with_another_lying_over_it_is_overshadowed():
 def test_both_end_effectors_scored_side_by_side_give_what_each_gives_alone():
     """The second end effector is scored on another thread beside the first, each network on
     its one-thread session (BESIDE_THREADS): the answer for both is each one's grasps, merged
-    by score, exactly as one at a time gives them on all cores."""
+    by pick rate then score (both cards carry one), exactly as one at a time gives them on all
+    cores."""
     from pathlib import Path
 
     from service.api.schemas import DetectOptions
@@ -373,11 +374,14 @@ def test_both_end_effectors_scored_side_by_side_give_what_each_gives_alone():
     def grasps(*effectors: str) -> list[tuple]:
         request = load_request(sample_scene_dir(), DetectOptions(end_effectors=list(effectors)))
         answer = detector.detect(request)
-        return [(g.end_effector, g.score, g.poses.bin, g.width_m) for g in answer.grasps]
+        return [
+            (g.end_effector, g.pick_rate.rate, g.score, g.poses.bin, g.width_m)
+            for g in answer.grasps
+        ]
 
     both, suction, gripper = grasps("suction", "gripper"), grasps("suction"), grasps("gripper")
     assert {e for e, *_ in both} == {"suction", "gripper"}
-    assert both == sorted(suction + gripper, key=lambda g: -g[1])
+    assert both == sorted(suction + gripper, key=lambda g: (-g[1], -g[2]))
     assert grasps("gripper", "suction") == both
 
 
