@@ -12,9 +12,6 @@ from service.core.config import (
     OVERSHADOW_RADIUS_M,
     OVERSHADOW_SCALE_M,
     PILE_TOP_WEIGHT_ON_FLOOR,
-    STEP_UP_CELL_M,
-    STEP_UP_M,
-    STEP_UP_SCALE,
     SUPPORT_CLEARANCE_M,
     SuctionCup,
     TwoFingerGripper,
@@ -354,27 +351,6 @@ def test_a_part_with_another_lying_over_it_is_overshadowed():
     assert weight[0] == pytest.approx(np.exp(-0.03 / OVERSHADOW_SCALE_M))
 
 
-def test_a_surface_another_part_lies_across_steps_up_at_its_edge():
-    """A 10 mm plate with a 40 mm bar lying across it, and a lone plate: each half of the first
-    plate meets the bar along one of its four sides (a share of its edge steps up), the lone
-    plate's edge and the bar's only step down, and the floor is no surface; the weight falls
-    with the share."""
-    from service.grasping.baseline import step_up_share, step_up_weight
-
-    x, y = np.meshgrid(np.arange(-0.299, 0.3, 0.002), np.arange(-0.199, 0.2, 0.002))
-    x, y = x.ravel(), y.ravel()
-    plate = (np.abs(y) < 0.05) & (((x > -0.25) & (x < -0.05)) | ((x > 0.05) & (x < 0.2)))
-    bar = (np.abs(x + 0.15) < 0.02) & (np.abs(y) < 0.12)
-    cloud = np.column_stack([x, y, np.select([bar, plate], [0.04, 0.01], 0.0)])
-    query = np.array([[-0.21, 0.0, 0.01], [0.12, 0.0, 0.01], [-0.15, 0.0, 0.04], [0.0, 0.1, 0.0]])
-    half, lone, on_bar, floor = step_up_share(cloud, query, BIN, STEP_UP_CELL_M, STEP_UP_M)
-    assert half == pytest.approx(0.1 / 0.36, abs=0.03)  # the bar's side of 8 x 10 cm
-    assert lone == on_bar == floor == 0.0
-    weight = step_up_weight(cloud, query, BIN)
-    assert weight[0] == pytest.approx(np.exp(-half / STEP_UP_SCALE))
-    assert (weight[1:] == 1.0).all()
-
-
 def test_both_end_effectors_scored_side_by_side_give_what_each_gives_alone():
     """The second end effector is scored on another thread beside the first, each network on
     its one-thread session (BESIDE_THREADS): the answer for both is each one's grasps, merged
@@ -432,18 +408,13 @@ def test_a_failing_end_effector_beside_the_first_fails_the_request(monkeypatch):
 def test_the_hybrid_scorer_is_the_network_times_the_baseline():
     """`hybrid`: each sampled point's score is the network's raw score times the baseline's
     (which carries the pile-top weight), for either end effector, the gripper's times its
-    overshadow weight, the cup's times its step-up weight; the answer names the scorer and the
-    network, and the grasps are ranked by those scores."""
+    overshadow weight; the answer names the scorer and the network, and the grasps are ranked
+    by those scores."""
     from pathlib import Path
 
     from service.client import load_request
     from service.core.scene import sample_scene_dir
-    from service.grasping.baseline import (
-        gripper_scores_on,
-        overshadow_weight,
-        step_up_weight,
-        suction_scores,
-    )
+    from service.grasping.baseline import gripper_scores_on, overshadow_weight, suction_scores
     from service.grasping.detector import Detector, scene_from_request
     from service.perception.heightmap import occupancy_heightmap
     from service.perception.pipeline import preprocess
@@ -464,8 +435,7 @@ def test_the_hybrid_scorer_is_the_network_times_the_baseline():
     cup, gripper = detector.effectors.suction, detector.effectors.gripper
     grid, height = occupancy_heightmap(result.points_bin, result.bin_size_m)
     baselines = {
-        "suction": suction_scores(result.points_bin, result.normals_bin, i, cup)
-        * step_up_weight(result.points_bin, points, result.bin_size_m),
+        "suction": suction_scores(result.points_bin, result.normals_bin, i, cup),
         "gripper": gripper_scores_on(grid, height, points, gripper)
         * overshadow_weight(result.points_bin, points, result.bin_size_m),
     }

@@ -41,17 +41,6 @@ OVERSHADOW_SCALE_M = 0.02
 OVERSHADOW_CELL_M = 0.01
 """Cells of the top view the overshadowing is read on: a part's scale, not the 2 mm
 heightmap's, so it costs a few milliseconds."""
-STEP_UP_CELL_M = 0.004
-"""Cells of the top view the surface under a suction grasp is grown on: coarse enough that a
-smooth face's depth noise stays under STEP_UP_M from cell to cell."""
-STEP_UP_M = 0.004
-"""Neighbouring cells whose heights differ by less than this are one surface; more, and the
-surface's edge steps up or down there."""
-STEP_UP_SCALE = 0.1
-"""A suction grasp is weighted by exp(-share / this), share the part of its surface's edge
-that steps up onto something else: a part another lies across is often pinned, and unlike the
-height of the cloud around it (the overshadow) the share stays 0 on the small tops that do
-not seal (docs/picks.md)."""
 SQUARE_BIN_M = 0.02
 """A bin whose length and width differ by less than this is square to the robot: its pose is
 the same modulo a quarter turn (the rival distance cannot tell the two apart)."""

@@ -8,27 +8,20 @@ service's fallback when no model is there. Arrays in, arrays out; bin frame, met
   some opening up to the maximum, reach down far enough without touching anything; high in
   the pile.
 - Hybrid: a network's scores times the baseline's (the `hybrid` scorer policy).
-- Weights: towards the top of the pile (every score), for the gripper down where the cloud
-  around a grasp stands above it (overshadowed), for the cup down where the edge of the surface
-  under it steps up onto something else (both applied by the service's detector).
+- Weights: towards the top of the pile (every score), and for the gripper down where the
+  cloud around a grasp stands above it (overshadowed; applied by the service's detector).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.ndimage import maximum_filter
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from service.core.config import (
     OVERSHADOW_CELL_M,
     OVERSHADOW_RADIUS_M,
     OVERSHADOW_SCALE_M,
     PILE_TOP_WEIGHT_ON_FLOOR,
-    STEP_UP_CELL_M,
-    STEP_UP_M,
-    STEP_UP_SCALE,
-    SUPPORT_CLEARANCE_M,
     SuctionCup,
     TwoFingerGripper,
 )
@@ -167,49 +160,3 @@ def overshadow_weight(
     a local top."""
     above = overshadow_m(points_bin, query_bin, bin_size_m, OVERSHADOW_RADIUS_M, OVERSHADOW_CELL_M)
     return np.exp(-above / OVERSHADOW_SCALE_M)
-
-
-def step_up_share(
-    points_bin: np.ndarray,
-    query_bin: np.ndarray,
-    bin_size_m: tuple[float, float, float],
-    cell_m: float,
-    step_m: float,
-) -> np.ndarray:
-    """(M,) the share of the edge of the surface under each query point that steps up by more
-    than `step_m` onto something else; 0 where the query is on the support. The surface is the
-    top view's cells (`cell_m`, above the support) joined to a neighbour less than `step_m`
-    from it; its edge, each side of a cell joined to no neighbour (the grid's border apart;
-    cells with no point read as the support). points_bin (N, 3), query_bin (M, 3)."""
-    grid = HeightmapGrid(bin_size_m[0], bin_size_m[1], cell_m)
-    top, _ = heightmap(points_bin, np.zeros_like(points_bin), grid)
-    height = np.nan_to_num(top, nan=0.0).ravel()
-    index = np.arange(height.size).reshape(top.shape)
-    pairs = np.concatenate(
-        [
-            np.stack([index[:, :-1].ravel(), index[:, 1:].ravel()], axis=1),
-            np.stack([index[:-1, :].ravel(), index[1:, :].ravel()], axis=1),
-        ]
-    )
-    on = height > SUPPORT_CLEARANCE_M
-    a, b = pairs.T
-    rise = height[b] - height[a]
-    joined = on[a] & on[b] & (np.abs(rise) < step_m)
-    graph = coo_matrix((np.ones(joined.sum()), (a[joined], b[joined])), shape=(height.size,) * 2)
-    count, surface = connected_components(graph, directed=False)
-    edges, ups = np.zeros(count), np.zeros(count)
-    for cell, up, side_on in ((a, rise > step_m, on[a]), (b, -rise > step_m, on[b])):
-        edge = ~joined & side_on
-        edges += np.bincount(surface[cell[edge]], minlength=count)
-        ups += np.bincount(surface[cell[edge & up]], minlength=count)
-    share = np.where(on, ups[surface] / np.maximum(edges[surface], 1.0), 0.0)
-    return sample_nearest(share.reshape(top.shape), grid.to_pixel(query_bin[:, :2]))
-
-
-def step_up_weight(
-    points_bin: np.ndarray, query_bin: np.ndarray, bin_size_m: tuple[float, float, float]
-) -> np.ndarray:
-    """(M,) in (0, 1]: exp(-step_up_share / STEP_UP_SCALE) on STEP_UP_CELL_M cells, 1 where the
-    surface under the grasp steps up nowhere."""
-    share = step_up_share(points_bin, query_bin, bin_size_m, STEP_UP_CELL_M, STEP_UP_M)
-    return np.exp(-share / STEP_UP_SCALE)

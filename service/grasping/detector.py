@@ -73,7 +73,6 @@ from service.grasping.baseline import (
     hybrid_scores,
     overshadow_weight,
     pile_top_weight,
-    step_up_weight,
     suction_scores,
 )
 from service.grasping.drawing import draw_grasps
@@ -479,8 +478,6 @@ class Detector:
             scores = np.random.default_rng(RANDOM_CONTROL_SEED).random(len(points))
         else:
             scores = baseline()
-        if "suction" not in self.random:  # the control stays uniform
-            scores = scores * step_up_weight(result.points_bin, points, result.bin_size_m)
         scores = np.where(points[:, 2] > SUPPORT_CLEARANCE_M, scores, 0.0)  # never the support
         order = np.argsort(-scores, kind="stable")[:CANDIDATES]
         order = order[scores[order] > 0]
