@@ -562,7 +562,7 @@ class Detector:
                 avoid=avoid.outside(opening.centre_bin),
             )
             if "gripper" not in self.random:  # the control stays uniform
-                ranked[batch] = ranked[batch] * opening.friction_margin(gripper.friction)
+                ranked[batch] *= opening.friction_margin(gripper.friction)
             centre = np.concatenate([centre, opening.centre_bin])
             width = np.concatenate([width, opening.width_m])
             clear = np.concatenate([clear, ok])
