@@ -7,6 +7,7 @@ import pytest
 
 from service.api.schemas import AvoidRegion, Vector3
 from service.core.config import (
+    CUP_SHIFT_MAX_STEP_M,
     GRIPPER_TIP_CLEARANCE_M,
     OVERSHADOW_CELL_M,
     OVERSHADOW_RADIUS_M,
@@ -26,6 +27,7 @@ from service.core.geometry import (
 from service.grasping.detector import avoided_in_bin
 from service.grasping.grasp_geometry import (
     cup_patches,
+    cup_shifts,
     gripper_clear_of_walls,
     gripper_opening,
     gripper_rotation,
@@ -290,6 +292,44 @@ def test_a_curved_surface_lifts_the_lip_off_the_fitted_plane():
     for radius, seals in ((0.02, False), (0.1, True)):
         cloud = np.c_[x, y, 0.05 + np.sqrt(radius**2 - x**2) - radius]
         assert bool(cup_patches(cloud, centres, 0.01).lip_m[0] <= tolerance) is seals
+
+
+def _bar_on_floor(width_m: float) -> np.ndarray:
+    """A 2 mm grid seen from above: a bar `width_m` wide across y and 20 mm high along x, on a
+    floor (z = 0) hidden under it."""
+    x, y = np.meshgrid(np.arange(-0.05, 0.05, 0.002), np.arange(-0.05, 0.05, 0.002))
+    x, y = x.ravel() + 0.001, y.ravel() + 0.001
+    on_bar = np.abs(y) < width_m / 2
+    return np.c_[x, y, np.where(on_bar, 0.02, 0.0)]
+
+
+def test_a_cup_at_a_faces_edge_is_moved_over_onto_the_face():
+    """A 20 mm cup 5 mm from the edge of a 32 mm bar hangs 5 mm over it and does not seal; of
+    the ring of shifts, the one 8 mm in towards the bar's middle seals. On a bar narrower
+    than the cup no shift seals, and no shift steps down onto the floor or up onto the bar
+    (the candidate's face is kept)."""
+    from scipy.spatial import cKDTree
+
+    cup = SuctionCup()
+    tolerance, radius = cup.seal_tolerance_m, cup.diameter_m / 2
+    wide = _bar_on_floor(0.032)
+    at_edge = np.array([[0.001, 0.011, 0.02]])
+    before = cup_patches(wide, at_edge, radius)
+    assert max(before.rms_m[0], before.lip_m[0]) > tolerance
+    centres, patch = cup_shifts(wide, at_edge, radius, cKDTree(wide[:, :2]))
+    assert patch.rms_m[0] <= tolerance and patch.lip_m[0] <= tolerance
+    np.testing.assert_allclose(centres[0], [0.001, 0.003, 0.02], atol=1e-9)
+
+    narrow = _bar_on_floor(0.016)
+    on_narrow = np.array([[0.001, 0.001, 0.02], [0.001, 0.011, 0.0]])  # the bar, the floor by it
+    centres, patch = cup_shifts(narrow, on_narrow, radius, cKDTree(narrow[:, :2]))
+    assert np.maximum(patch.rms_m[0], patch.lip_m[0]) > tolerance
+    assert np.all(np.abs(centres[:, 2] - on_narrow[:, 2]) <= CUP_SHIFT_MAX_STEP_M)
+
+    lone = np.array([[0.5, 0.5, 0.0]])  # nothing under any shift: kept, unfitted
+    centres, patch = cup_shifts(narrow, lone, radius, cKDTree(narrow[:, :2]))
+    np.testing.assert_array_equal(centres, lone)
+    assert np.isinf(patch.rms_m[0]) and patch.count[0] == 0
 
 
 def test_candidates_measured_in_batches_give_the_grasps_of_one_batch(monkeypatch):

@@ -26,6 +26,16 @@ face that widens downward."""
 CUP_LIP_SEARCH_M = 0.0025
 """A sample of the cup's lip with no cloud point within this (seen from above) hangs over an
 edge or a shadow, so the cup cannot seal there: a little over the 2 mm voxel spacing."""
+CUP_SHIFTS_M = (0.004, 0.008)
+"""A suction candidate whose cup does not seal is tried again at the cloud's points this far
+from it, seen from above: the networks score 2048 sampled points, and the one scored best on a
+narrow face often sits at its edge while the face a few millimetres over seals (on generated
+scenes of a seed no network learned from, 321 -> 354 of 450 top-1 picks, docs/picks.md)."""
+CUP_SHIFT_DIRECTIONS = 8
+"""Directions, evenly round, of each of CUP_SHIFTS_M."""
+CUP_SHIFT_MAX_STEP_M = 0.003
+"""A shifted cup stays on its candidate's face: the point under it within this of the
+candidate's height (depth noise and a face's tilt over 8 mm, not the step to another part)."""
 PILE_TOP_WEIGHT_ON_FLOOR = 0.5
 """Every learned or baseline score is weighted from this at the floor to 1 at the cloud's
 highest point: a part under others is often pinned (the suction baseline's weight from the

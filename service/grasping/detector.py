@@ -79,6 +79,7 @@ from service.grasping.drawing import draw_grasps
 from service.grasping.grasp_geometry import (
     GraspPose,
     cup_patches,
+    cup_shifts,
     gripper_clear_of_walls,
     gripper_opening,
     gripper_rotation,
@@ -488,6 +489,13 @@ class Detector:
         for batch in _batches(len(order)):  # best first, until top_k are kept
             checkpoint("suction candidates")
             patch = cup_patches(result.points_bin, contact[batch], cup.diameter_m / 2, tree=tree)
+            leaks = np.flatnonzero(np.maximum(patch.rms_m, patch.lip_m) > cup.seal_tolerance_m)
+            if len(leaks):  # tried again a few millimetres over, on the same face
+                centres, moved = cup_shifts(
+                    result.points_bin, contact[batch][leaks], cup.diameter_m / 2, tree
+                )
+                contact[batch.start + leaks] = centres
+                patch = patch.replaced(leaks, moved)
             fitted = np.isfinite(patch.rms_m)[:, None]
             R = suction_rotations(np.where(fitted, patch.normal, normals[order[batch]]))
             ok = dropped.keep(

@@ -15,6 +15,9 @@ from scipy.spatial import cKDTree
 
 from service.core.config import (
     CUP_LIP_SEARCH_M,
+    CUP_SHIFT_DIRECTIONS,
+    CUP_SHIFT_MAX_STEP_M,
+    CUP_SHIFTS_M,
     GRIPPER_CONTACT_LEVELS,
     GRIPPER_TIP_CLEARANCE_M,
     SuctionCup,
@@ -65,6 +68,34 @@ class CupPatch:
     cup's lip; inf where a sample has no point within CUP_LIP_SEARCH_M (the lip hangs over an
     edge or a shadow, which the points inside the cup cannot show)."""
 
+    @staticmethod
+    def unfitted(count: int) -> CupPatch:
+        """`count` patches with nothing to fit: no seal."""
+        return CupPatch(
+            np.full(count, np.inf),
+            np.tile([0.0, 0.0, 1.0], (count, 1)),
+            np.zeros(count, int),
+            np.full(count, np.inf),
+        )
+
+    def rows_or_unfitted(self, rows: np.ndarray) -> CupPatch:
+        """The patches at `rows`, unfitted where a row is -1."""
+        stacked = [
+            np.concatenate([a, b])
+            for a, b in zip(self._arrays(), CupPatch.unfitted(1)._arrays(), strict=True)
+        ]
+        return CupPatch(*(a[rows] for a in stacked))
+
+    def replaced(self, rows: np.ndarray, other: CupPatch) -> CupPatch:
+        """These patches with `rows` replaced by `other`'s, in order."""
+        arrays = [a.copy() for a in self._arrays()]
+        for a, b in zip(arrays, other._arrays(), strict=True):
+            a[rows] = b
+        return CupPatch(*arrays)
+
+    def _arrays(self) -> tuple[np.ndarray, ...]:
+        return self.rms_m, self.normal, self.count, self.lip_m
+
 
 def cup_patches(
     points_bin: np.ndarray,
@@ -98,6 +129,40 @@ def cup_patches(
     off_plane = np.abs(np.einsum("mki,mi->mk", padded[nearest] - mean[:, None, :], normal))
     lip_m = np.where((nearest < len(points_bin)).all(axis=1), off_plane.max(axis=1), np.inf)
     return CupPatch(np.where(count >= 8, rms, np.inf), normal, count, lip_m)
+
+
+def cup_shifts(
+    points_bin: np.ndarray, centres_bin: np.ndarray, radius_m: float, tree: cKDTree
+) -> tuple[np.ndarray, CupPatch]:
+    """For M cup centres, the cloud's points under a ring of centres around each (CUP_SHIFTS_M
+    in CUP_SHIFT_DIRECTIONS directions, seen from above) on the same face (within
+    CUP_SHIFT_MAX_STEP_M of the centre's height), and of those the one whose cup departs least
+    from a plane, the worse of its rms and its lip: (M, 3) centres and their CupPatch. A centre
+    with no point of the ring on its face keeps itself, unfitted (rms and lip inf). `tree`: a
+    cKDTree of points_bin[:, :2]."""
+    phi = np.linspace(0.0, 2 * np.pi, CUP_SHIFT_DIRECTIONS, endpoint=False)
+    circle = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    ring = np.concatenate([r * circle for r in CUP_SHIFTS_M])  # (S, 2)
+    _, nearest = tree.query(
+        centres_bin[:, None, :2] + ring, k=1, distance_upper_bound=CUP_LIP_SEARCH_M
+    )
+    found = nearest < len(points_bin)
+    shifted = np.vstack([points_bin, np.zeros((1, 3))])[nearest]  # (M, S, 3)
+    usable = found & (np.abs(shifted[..., 2] - centres_bin[:, None, 2]) <= CUP_SHIFT_MAX_STEP_M)
+    m, s = np.nonzero(usable)
+    if len(m) == 0:
+        return centres_bin, CupPatch.unfitted(len(centres_bin))
+    patch = cup_patches(points_bin, shifted[m, s], radius_m, tree=tree)
+    departure = np.full(usable.shape, np.inf)
+    departure[m, s] = np.maximum(patch.rms_m, patch.lip_m)
+    best = np.argmin(departure, axis=1)
+    slot = np.full(usable.shape, -1)  # -1: no point of the ring on the face
+    slot[m, s] = np.arange(len(m))
+    chosen = slot[np.arange(len(centres_bin)), best]
+    centres = np.where(
+        chosen[:, None] >= 0, shifted[np.arange(len(centres_bin)), best], centres_bin
+    )
+    return centres, patch.rows_or_unfitted(chosen)
 
 
 def tangent_frames(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
