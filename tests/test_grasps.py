@@ -7,7 +7,6 @@ import pytest
 
 from service.api.schemas import AvoidRegion, Vector3
 from service.core.config import (
-    CUP_SHIFT_MAX_STEP_M,
     GRIPPER_TIP_CLEARANCE_M,
     OVERSHADOW_CELL_M,
     OVERSHADOW_RADIUS_M,
@@ -294,40 +293,51 @@ def test_a_curved_surface_lifts_the_lip_off_the_fitted_plane():
         assert bool(cup_patches(cloud, centres, 0.01).lip_m[0] <= tolerance) is seals
 
 
-def _bar_on_floor(width_m: float) -> np.ndarray:
-    """A 2 mm grid seen from above: a bar `width_m` wide across y and 20 mm high along x, on a
-    floor (z = 0) hidden under it."""
+def _plate_on_floor(length_m: float, width_m: float) -> np.ndarray:
+    """A 2 mm grid seen from above: a plate 20 mm high, `length_m` along x and `width_m` along
+    y, centred, on a floor (z = 0) hidden under it."""
     x, y = np.meshgrid(np.arange(-0.05, 0.05, 0.002), np.arange(-0.05, 0.05, 0.002))
     x, y = x.ravel() + 0.001, y.ravel() + 0.001
-    on_bar = np.abs(y) < width_m / 2
-    return np.c_[x, y, np.where(on_bar, 0.02, 0.0)]
+    on_plate = (np.abs(x) < length_m / 2) & (np.abs(y) < width_m / 2)
+    return np.c_[x, y, np.where(on_plate, 0.02, 0.0)]
 
 
 def test_a_cup_at_a_faces_edge_is_moved_over_onto_the_face():
-    """A 20 mm cup 5 mm from the edge of a 32 mm bar hangs 5 mm over it and does not seal; of
-    the ring of shifts, the one 8 mm in towards the bar's middle seals. On a bar narrower
-    than the cup no shift seals, and no shift steps down onto the floor or up onto the bar
-    (the candidate's face is kept)."""
+    """A 20 mm cup 5 mm from the edge of a 32 mm bar hangs over it and does not seal; a shift
+    of the ring moves it onto the bar, far enough in to seal. On a bar narrower than the cup
+    nothing seals. A shift never takes the cup off its candidate's face: on a 24 mm square
+    plate the one centre that seals holds a stray reading 6 mm above the face, and it is not
+    used (the plane under it would still seal: one point among some 80)."""
     from scipy.spatial import cKDTree
 
     cup = SuctionCup()
     tolerance, radius = cup.seal_tolerance_m, cup.diameter_m / 2
-    wide = _bar_on_floor(0.032)
+    bar = _plate_on_floor(1.0, 0.032)
     at_edge = np.array([[0.001, 0.011, 0.02]])
-    before = cup_patches(wide, at_edge, radius)
+    before = cup_patches(bar, at_edge, radius)
     assert max(before.rms_m[0], before.lip_m[0]) > tolerance
-    centres, patch = cup_shifts(wide, at_edge, radius, cKDTree(wide[:, :2]))
+    centres, patch = cup_shifts(bar, at_edge, radius, cKDTree(bar[:, :2]))
     assert patch.rms_m[0] <= tolerance and patch.lip_m[0] <= tolerance
-    np.testing.assert_allclose(centres[0], [0.001, 0.003, 0.02], atol=1e-9)
+    assert centres[0, 2] == 0.02 and abs(centres[0, 1]) <= 0.016 - radius
+    assert np.hypot(*(centres[0, :2] - at_edge[0, :2])) <= 0.0085
 
-    narrow = _bar_on_floor(0.016)
-    on_narrow = np.array([[0.001, 0.001, 0.02], [0.001, 0.011, 0.0]])  # the bar, the floor by it
-    centres, patch = cup_shifts(narrow, on_narrow, radius, cKDTree(narrow[:, :2]))
-    assert np.maximum(patch.rms_m[0], patch.lip_m[0]) > tolerance
-    assert np.all(np.abs(centres[:, 2] - on_narrow[:, 2]) <= CUP_SHIFT_MAX_STEP_M)
+    narrow = _plate_on_floor(1.0, 0.016)
+    centres, patch = cup_shifts(narrow, at_edge - [0, 0.01, 0], radius, cKDTree(narrow[:, :2]))
+    assert max(patch.rms_m[0], patch.lip_m[0]) > tolerance
+
+    square = _plate_on_floor(0.024, 0.024)
+    near_edge = np.array([[0.001, 0.009, 0.02]])
+    centres, patch = cup_shifts(square, near_edge, radius, cKDTree(square[:, :2]))
+    np.testing.assert_allclose(centres[0], [0.001, 0.001, 0.02], atol=1e-9)  # the one that seals
+    stray = np.flatnonzero(np.all(np.abs(square - centres[0]) < 1e-9, axis=1))
+    square[stray, 2] += 0.006
+    assert cup_patches(square, square[stray], radius).rms_m[0] <= tolerance
+    centres, patch = cup_shifts(square, near_edge, radius, cKDTree(square[:, :2]))
+    assert centres[0, 2] == 0.02, "the stray reading is not taken as the contact"
+    assert max(patch.rms_m[0], patch.lip_m[0]) > tolerance
 
     lone = np.array([[0.5, 0.5, 0.0]])  # nothing under any shift: kept, unfitted
-    centres, patch = cup_shifts(narrow, lone, radius, cKDTree(narrow[:, :2]))
+    centres, patch = cup_shifts(square, lone, radius, cKDTree(square[:, :2]))
     np.testing.assert_array_equal(centres, lone)
     assert np.isinf(patch.rms_m[0]) and patch.count[0] == 0
 
