@@ -342,6 +342,43 @@ def test_a_cup_at_a_faces_edge_is_moved_over_onto_the_face():
     assert np.isinf(patch.rms_m[0]) and patch.count[0] == 0
 
 
+def test_a_cup_shifted_down_onto_the_support_is_not_returned():
+    """The support test holds for where the cup ends up, not only for the point it was
+    scored at: a stray reading 4.6 mm up on a floor read 2 mm high (a fit's height error) is
+    sampled, its cup hangs over a shadow and leaks, and the shift that seals sets it on the
+    floor itself. That grasp picks nothing (the pick judge's off_part), so it is dropped, and
+    the detector says why."""
+    from service.core.deadline import no_deadline
+    from service.grasping.detector import Avoided, Detector
+    from service.perception.pipeline import PreprocessResult
+
+    x, y = np.meshgrid(np.arange(-0.05, 0.05, 0.002), np.arange(-0.05, 0.0, 0.002))
+    floor = np.c_[x.ravel() + 0.001, y.ravel() + 0.001, np.full(x.size, 0.002)]  # y < 0: seen
+    stray = np.array([[0.001, -0.003, 0.0046]])  # beside the shadow at y >= 0
+    points = np.concatenate([stray, floor]).astype(np.float32)
+    up = np.tile(np.float32([0.0, 0.0, 1.0]), (len(points), 1))
+    result = PreprocessResult(
+        T_world_bin=np.eye(4),
+        bin_fit=None,
+        bin_size_m=BIN,
+        bin_size_measured=(False, False, False),
+        points_bin=points,
+        colors=np.full_like(points, 0.5),
+        normals_bin=up,
+        sample=np.array([0]),
+        sampled_with_replacement=False,
+        num_points={},
+        timings_ms={},
+    )
+    assert stray[0, 2] > SUPPORT_CLEARANCE_M
+    cup = SuctionCup()
+    detector = Detector(None, {"suction": "random", "gripper": "baseline"})
+    nowhere = Avoided(np.zeros((0, 3)), np.zeros(0))
+    poses, _, dropped = detector._suction(result, cup, None, nowhere, 5, 0.02, no_deadline, None)
+    assert poses == []
+    assert dropped["support"] == 1 and dropped["examined"] == 1
+
+
 def test_candidates_measured_in_batches_give_the_grasps_of_one_batch(monkeypatch):
     """The detector measures cup patches and gripper openings best-first in batches and stops
     once top_k grasps are kept; the answer is the one a single batch of every candidate
@@ -483,11 +520,12 @@ def test_the_hybrid_scorer_is_the_network_times_the_baseline():
     i = result.sample
     points, colors, normals = result.points_bin[i], result.colors[i], result.normals_bin[i]
     cup, gripper = detector.effectors.suction, detector.effectors.gripper
-    grid, height = occupancy_heightmap(result.points_bin, result.bin_size_m)
+    surface = result.geometry_points_bin  # the gripper's surfaces, edges included
+    grid, height = occupancy_heightmap(surface, result.bin_size_m)
     baselines = {
         "suction": suction_scores(result.points_bin, result.normals_bin, i, cup),
         "gripper": gripper_scores_on(grid, height, points, gripper)
-        * overshadow_weight(result.points_bin, points, result.bin_size_m),
+        * overshadow_weight(surface, points, result.bin_size_m),
     }
     above = points[:, 2] > SUPPORT_CLEARANCE_M
     for effector, baseline in baselines.items():

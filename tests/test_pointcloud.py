@@ -6,6 +6,7 @@ from service.perception.pointcloud import (
     ball_sums,
     estimate_normals,
     orient_normals,
+    outlier_masks,
     statistical_outlier_mask,
     voxel_downsample,
 )
@@ -92,6 +93,29 @@ def test_the_outlier_filter_keeps_what_open3d_keeps():
     mask = statistical_outlier_mask(cloud, 20, 2.0)
     assert (~mask).sum() >= 20  # the stray points
     np.testing.assert_array_equal(mask, expected)
+
+
+def test_an_edge_the_outlier_filter_takes_from_a_clean_cloud_is_kept_aside():
+    """On a clean 2 mm floor, a 4 mm wide rib 10 mm up (a thin flange seen from above) is
+    sparser than the floor, so the statistical filter takes all of it with three stray readings;
+    the rib, whose neighbours lie within GEOMETRY_OUTLIER_FLOOR_M, is kept aside (all but its
+    ends), the stray readings are not, and the filter's own mask is the one it always was."""
+    from service.core.config import GEOMETRY_OUTLIER_FLOOR_M
+
+    x, y = np.meshgrid(np.arange(0.0, 0.2, 0.002), np.arange(0.0, 0.2, 0.002))
+    floor = np.c_[x.ravel(), y.ravel(), np.zeros(x.size)]
+    x, y = np.meshgrid(np.arange(0.05, 0.15, 0.002), [0.1, 0.102])
+    rib = np.c_[x.ravel(), y.ravel(), np.full(x.size, 0.01)]
+    stray = np.array([[0.03, 0.03, 0.03], [0.17, 0.05, 0.05], [0.1, 0.17, 0.04]])
+    cloud = np.concatenate([floor, rib, stray])
+    inliers, edges = outlier_masks(cloud, 20, 2.0, GEOMETRY_OUTLIER_FLOOR_M)
+    np.testing.assert_array_equal(inliers, statistical_outlier_mask(cloud, 20, 2.0))
+    on_rib = slice(len(floor), len(floor) + len(rib))
+    assert not inliers[on_rib].any() and edges[on_rib].mean() > 0.9
+    assert not (inliers[-3:] | edges[-3:]).any()
+    assert (inliers | edges)[: len(floor)].all()  # the floor's corners are taken too
+    assert not (inliers & edges).any()
+    assert not outlier_masks(cloud, 20, 2.0, 0.0)[1].any()
 
 
 def test_the_outlier_filter_leaves_the_gil():

@@ -52,6 +52,7 @@ UPLOAD_FILES = 40
 """Most files a commissioning upload may have (scene.json and 16 views' two images)."""
 DROP_TESTS = (
     "examined",
+    "support",
     "walls",
     "seal",
     "reach",

@@ -15,6 +15,13 @@ SUPPORT_CLEARANCE_M = 0.004
 surface: z = 0 in the bin frame once localized) is on the support, not on a part, and is never
 returned, whatever the scorer: above depth noise plus the fit's height error (about 1-2 mm
 each), so parts lying flat that stand at least this high stay pickable."""
+GEOMETRY_OUTLIER_FLOOR_M = 0.006
+"""The gripper's geometry (its heightmap: opening, depth and faces; the overshadow weight) also
+reads the points the outlier filter removes whose neighbours lie on average within this: on a
+clean cloud the filter's cut falls to about 4.5 mm and takes some 13 % of the parts' points, at
+edges, steep sides and thin parts, which the fingers then meet unseen. Three voxels: a stray
+reading's neighbours lie farther off. Gripper top-1 on a seed no network learned from, 240
+scenes: 187 -> 202 (docs/picks.md). The networks read only the filtered cloud their cards pin."""
 GRIPPER_TIP_CLEARANCE_M = 0.002
 """The fingertips stop this far above the highest surface measured under them: the heightmap's
 2 mm cells and depth noise put a neighbour's true top up to about this much higher, and a

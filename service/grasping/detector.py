@@ -499,6 +499,7 @@ class Detector:
             fitted = np.isfinite(patch.rms_m)[:, None]
             R = suction_rotations(np.where(fitted, patch.normal, normals[order[batch]]))
             ok = dropped.keep(
+                support=contact[batch][:, 2] > SUPPORT_CLEARANCE_M,  # a shift may step down
                 walls=suction_clear_of_walls(contact[batch], R, result.bin_size_m, cup),
                 # flat enough under the cup to seal, and all round its lip, not over an edge
                 seal=(patch.rms_m <= cup.seal_tolerance_m) & (patch.lip_m <= cup.seal_tolerance_m),
@@ -533,7 +534,8 @@ class Detector:
     ) -> Scored:
         i = result.sample
         points = result.points_bin[i]
-        grid, height = occupancy_heightmap(result.points_bin, result.bin_size_m)
+        surface = result.geometry_points_bin  # what the fingers meet, edges included
+        grid, height = occupancy_heightmap(surface, result.bin_size_m)
 
         def baseline() -> np.ndarray:
             return gripper_scores_on(grid, height, points, gripper)
@@ -546,7 +548,7 @@ class Detector:
         else:
             scores = baseline()
         if "gripper" not in self.random:  # the control stays uniform
-            scores = scores * overshadow_weight(result.points_bin, points, result.bin_size_m)
+            scores = scores * overshadow_weight(surface, points, result.bin_size_m)
         scores = np.where(points[:, 2] > SUPPORT_CLEARANCE_M, scores, 0.0)  # never the support
         flat = np.argsort(-scores.ravel(), kind="stable")[:CANDIDATES]
         flat = flat[scores.ravel()[flat] > 0]

@@ -9,7 +9,8 @@ Stages (each a pure function, each timed by `preprocess`):
              commissioned pose if any;
 3. crop:     to the bin frame, cropped to the inner volume;
 4. voxel:    2 mm voxel downsampling (mean position and colour);
-5. outliers: statistical outlier removal;
+5. outliers: statistical outlier removal; the points it removes at edges and thin parts (within
+             GEOMETRY_OUTLIER_FLOOR_M of their neighbours) are kept aside for the gripper;
 6. normals:  from the neighbours within 5 cm, facing the camera that saw the point (up and out
              of the surface);
 7. sample:   seeded random sample of `num_points` points with indices into the cloud.
@@ -23,10 +24,16 @@ from __future__ import annotations
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
-from service.core.config import LocalizationConfig, PipelineConfig, PreprocessConfig
+from service.core.config import (
+    GEOMETRY_OUTLIER_FLOOR_M,
+    LocalizationConfig,
+    PipelineConfig,
+    PreprocessConfig,
+)
 from service.core.deadline import Checkpoint, no_deadline
 from service.core.errors import BinNotFoundError
 from service.core.geometry import invert, transform_columns, transform_points
@@ -41,7 +48,7 @@ from service.perception.localization.mesh_fit import localize_mesh
 from service.perception.localization.surface import localize_surface
 from service.perception.pointcloud import (
     estimate_normals,
-    statistical_outlier_mask,
+    outlier_masks,
     voxel_downsample,
 )
 
@@ -145,7 +152,17 @@ class PreprocessResult:
     """Points after each stage."""
     timings_ms: dict[str, float]
     """Milliseconds per stage, plus `total`."""
+    edge_points_bin: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
+    """(E, 3) float32 metres, bin frame: points the outlier filter removed whose neighbours lie
+    within GEOMETRY_OUTLIER_FLOOR_M (edges, steep sides, thin parts). The gripper's geometry
+    reads them with `points_bin`; the networks never do."""
     warnings: list[str] = field(default_factory=list)
+
+    @cached_property
+    def geometry_points_bin(self) -> np.ndarray:
+        """(M + E, 3) float32: `points_bin`, then `edge_points_bin`: the surfaces the fingers
+        are measured against."""
+        return np.concatenate([self.points_bin, self.edge_points_bin])
 
 
 def localize_container(
@@ -241,9 +258,13 @@ def preprocess(
     counts["voxel"] = len(voxels.points)
 
     with clock.stage("outliers"):
-        keep = statistical_outlier_mask(
-            voxels.points, steps.outlier_neighbors, steps.outlier_std_ratio
+        keep, edges = outlier_masks(
+            voxels.points,
+            steps.outlier_neighbors,
+            steps.outlier_std_ratio,
+            GEOMETRY_OUTLIER_FLOOR_M,
         )
+        edge_points_bin = voxels.points[edges]
         points_bin, colors = voxels.points[keep], voxels.colors[keep]
         view_ids = voxels.view_ids[keep]
     counts["outliers"] = len(points_bin)
@@ -279,5 +300,6 @@ def preprocess(
         sampled_with_replacement=replaced,
         num_points=counts,
         timings_ms=clock.ms,
+        edge_points_bin=edge_points_bin.astype(np.float32),
         warnings=warnings,
     )

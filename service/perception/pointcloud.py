@@ -78,12 +78,22 @@ def statistical_outlier_mask(
     """(N,) bool, True for inliers: mean distance to the `neighbors` nearest points (the point
     itself the first of them) under the cloud's average of it plus `std_ratio` standard
     deviations, as open3d's statistical filter (the same mask on the bundled and real scenes)."""
+    return outlier_masks(points, neighbors, std_ratio, 0.0)[0]
+
+
+def outlier_masks(
+    points: np.ndarray, neighbors: int, std_ratio: float, floor_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) bool inliers of the statistical filter (statistical_outlier_mask), and (N,) bool
+    the points it removes whose mean distance to their neighbours is still under `floor_m`
+    (metres): an edge or a thin part on a clean cloud, not a stray reading. One search."""
     if len(points) <= neighbors:
-        return np.ones(len(points), dtype=bool)
+        return np.ones(len(points), dtype=bool), np.zeros(len(points), dtype=bool)
     tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
     distances, _ = tree.query(points, k=neighbors, workers=KNN_WORKERS)
     mean = distances.mean(axis=1)
-    return mean < mean.mean() + std_ratio * mean.std(ddof=1)
+    inliers = mean < mean.mean() + std_ratio * mean.std(ddof=1)
+    return inliers, ~inliers & (mean < floor_m)
 
 
 def estimate_normals(
