@@ -28,17 +28,17 @@ FLOORS_MM = (6.0, 8.0)
 def filtered_cloud(folder: Path, config: PipelineConfig) -> np.ndarray:
     """The (N, 3) bin-frame cloud the outlier filter is given for the scene in `folder`."""
     given: list[np.ndarray] = []
-    original = pipeline.statistical_outlier_mask
+    original = pipeline.outlier_masks
 
-    def capture(points: np.ndarray, *args, **kwargs) -> np.ndarray:
+    def capture(points: np.ndarray, *args) -> tuple[np.ndarray, np.ndarray]:
         given.append(points)
-        return original(points, *args, **kwargs)
+        return original(points, *args)
 
-    pipeline.statistical_outlier_mask = capture
+    pipeline.outlier_masks = capture
     try:
         pipeline.preprocess(load_scene(folder), config)
     finally:
-        pipeline.statistical_outlier_mask = original
+        pipeline.outlier_masks = original
     return given[0]
 
 

@@ -7,7 +7,6 @@ from service.perception.pointcloud import (
     estimate_normals,
     orient_normals,
     outlier_masks,
-    statistical_outlier_mask,
     voxel_downsample,
 )
 
@@ -65,7 +64,7 @@ def test_statistical_outliers_are_removed():
     rng = np.random.default_rng(1)
     cloud = np.c_[rng.uniform(0, 0.2, (5000, 2)), np.zeros(5000)]
     cloud = np.r_[cloud, [[0.1, 0.1, 0.5], [0.5, 0.5, 0.5]]]
-    keep = statistical_outlier_mask(cloud, 20, 2.0)
+    keep = outlier_masks(cloud, 20, 2.0, 0.0)[0]
     assert not keep[-2:].any()
     assert keep[:-2].mean() > 0.95
 
@@ -90,7 +89,7 @@ def test_the_outlier_filter_keeps_what_open3d_keeps():
     )
     expected = np.zeros(len(cloud), bool)
     expected[np.asarray(kept)] = True
-    mask = statistical_outlier_mask(cloud, 20, 2.0)
+    mask = outlier_masks(cloud, 20, 2.0, 0.0)[0]
     assert (~mask).sum() >= 20  # the stray points
     np.testing.assert_array_equal(mask, expected)
 
@@ -99,7 +98,9 @@ def test_an_edge_the_outlier_filter_takes_from_a_clean_cloud_is_kept_aside():
     """On a clean 2 mm floor, a 4 mm wide rib 10 mm up (a thin flange seen from above) is
     sparser than the floor, so the statistical filter takes all of it with three stray readings;
     the rib, whose neighbours lie within GEOMETRY_OUTLIER_FLOOR_M, is kept aside (all but its
-    ends), the stray readings are not, and the filter's own mask is the one it always was."""
+    ends), the stray readings are not, and the filter's own mask is open3d's."""
+    import open3d as o3d
+
     from service.core.config import GEOMETRY_OUTLIER_FLOOR_M
 
     x, y = np.meshgrid(np.arange(0.0, 0.2, 0.002), np.arange(0.0, 0.2, 0.002))
@@ -109,7 +110,10 @@ def test_an_edge_the_outlier_filter_takes_from_a_clean_cloud_is_kept_aside():
     stray = np.array([[0.03, 0.03, 0.03], [0.17, 0.05, 0.05], [0.1, 0.17, 0.04]])
     cloud = np.concatenate([floor, rib, stray])
     inliers, edges = outlier_masks(cloud, 20, 2.0, GEOMETRY_OUTLIER_FLOOR_M)
-    np.testing.assert_array_equal(inliers, statistical_outlier_mask(cloud, 20, 2.0))
+    _, kept = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud)).remove_statistical_outlier(
+        nb_neighbors=20, std_ratio=2.0
+    )
+    np.testing.assert_array_equal(np.flatnonzero(inliers), np.sort(np.asarray(kept)))
     on_rib = slice(len(floor), len(floor) + len(rib))
     assert not inliers[on_rib].any() and edges[on_rib].mean() > 0.9
     assert not (inliers[-3:] | edges[-3:]).any()
@@ -136,7 +140,7 @@ def test_the_outlier_filter_leaves_the_gil():
     ticker = threading.Thread(target=tick)
     ticker.start()
     start = time.perf_counter()
-    statistical_outlier_mask(cloud, 20, 2.0)
+    outlier_masks(cloud, 20, 2.0, 0.0)[0]
     took = time.perf_counter() - start
     done.set()
     ticker.join()

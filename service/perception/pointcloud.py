@@ -72,20 +72,13 @@ def _group_mean(values: np.ndarray, inverse: np.ndarray, counts: np.ndarray) -> 
     return (sums / counts[:, None]).astype(values.dtype)
 
 
-def statistical_outlier_mask(
-    points: np.ndarray, neighbors: int = 20, std_ratio: float = 2.0
-) -> np.ndarray:
-    """(N,) bool, True for inliers: mean distance to the `neighbors` nearest points (the point
-    itself the first of them) under the cloud's average of it plus `std_ratio` standard
-    deviations, as open3d's statistical filter (the same mask on the bundled and real scenes)."""
-    return outlier_masks(points, neighbors, std_ratio, 0.0)[0]
-
-
 def outlier_masks(
     points: np.ndarray, neighbors: int, std_ratio: float, floor_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(N,) bool inliers of the statistical filter (statistical_outlier_mask), and (N,) bool
-    the points it removes whose mean distance to their neighbours is still under `floor_m`
+    """(N,) bool inliers of the statistical filter: mean distance to the `neighbors` nearest
+    points (the point itself the first of them) under the cloud's average of it plus
+    `std_ratio` standard deviations, as open3d's (the same mask on the bundled and real
+    scenes); and (N,) bool the points it removes whose mean distance is still under `floor_m`
     (metres): an edge or a thin part on a clean cloud, not a stray reading. One search."""
     if len(points) <= neighbors:
         return np.ones(len(points), dtype=bool), np.zeros(len(points), dtype=bool)
