@@ -36,6 +36,7 @@ from service.grasping.grasp_geometry import (
 )
 from service.grasping.gripper_angles import closing_direction
 from service.perception.heightmap import HeightmapGrid
+from service.perception.pointcloud import voxel_downsample
 
 BIN = (0.6, 0.4, 0.2)
 
@@ -278,6 +279,20 @@ def test_a_cup_over_an_edge_the_camera_cannot_see_beside_has_no_lip_there():
     assert patch.rms_m.max() < 1e-9, "flat inside the cup either way"
     assert np.isinf(patch.lip_m[0]), "the lip over the edge finds no surface"
     assert patch.lip_m[1] < 1e-9, "14 mm in from the edge the whole lip rests on the top"
+
+
+def test_a_lip_just_past_the_edge_of_a_voxelized_face_finds_no_surface():
+    """A face voxelized at 2 mm up to its edge (x = 0), nothing seen beyond it: the outermost
+    voxel averages its points 1 mm inside the edge, so a cup 9 mm in from the edge, hanging
+    1 mm over it, still found a point near its lip; 11.5 mm in, the whole lip rests on it."""
+    x, y = np.meshgrid(np.arange(-0.04, 0.0, 0.00025), np.arange(-0.03, 0.03, 0.00025))
+    dense = np.c_[x.ravel() + 0.000125, y.ravel() + 0.000125, np.full(x.size, 0.02)]
+    face = voxel_downsample(dense, 0.002).points
+    assert np.isclose(face[:, 0].max(), -0.001)
+    centres = np.array([[-0.009, 0.0, 0.02], [-0.0115, 0.0, 0.02]])
+    patch = cup_patches(face, centres, SuctionCup().diameter_m / 2)
+    assert np.isinf(patch.lip_m[0]), "1 mm over the edge"
+    assert patch.lip_m[1] < 1e-9, "1.5 mm in from the edge"
 
 
 def test_a_curved_surface_lifts_the_lip_off_the_fitted_plane():

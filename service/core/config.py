@@ -33,6 +33,11 @@ face that widens downward."""
 CUP_LIP_SEARCH_M = 0.0025
 """A sample of the cup's lip with no cloud point within this (seen from above) hangs over an
 edge or a shadow, so the cup cannot seal there: a little over the 2 mm voxel spacing."""
+CUP_LIP_MARGIN_M = 0.001
+"""The cup's lip is tested this far beyond its radius: the outermost 2 mm voxel of a face
+averages its points about this far inside the face's true edge, so a lip sampled at the radius
+found support up to that much past an edge (cups 1 mm over a 25 mm bar's side). Suction top-1
+on a seed no network learned from, 240 scenes: 181 -> 188; 2 mm gave 181 (docs/picks.md)."""
 CUP_SHIFTS_M = (0.004, 0.008)
 """A suction candidate whose cup does not seal is tried again at the cloud's points this far
 from it, seen from above: the networks score 2048 sampled points, and the one scored best on a

@@ -14,6 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from service.core.config import (
+    CUP_LIP_MARGIN_M,
     CUP_LIP_SEARCH_M,
     CUP_SHIFT_DIRECTIONS,
     CUP_SHIFT_MAX_STEP_M,
@@ -106,8 +107,9 @@ def cup_patches(
 ) -> CupPatch:
     """Planes fitted to the surface under a cup at M centres: every point of the (N, 3) cloud
     within `radius_m` of a centre seen from above, whatever its height (so an edge, with the
-    lower surface beside it, is not flat), and the plane's fit at the lip. `tree`: a cKDTree
-    of points_bin[:, :2], for callers that fit several batches on one cloud."""
+    lower surface beside it, is not flat), and the plane's fit at the lip (sampled
+    CUP_LIP_MARGIN_M beyond the radius). `tree`: a cKDTree of points_bin[:, :2], for callers
+    that fit several batches on one cloud."""
     tree = cKDTree(points_bin[:, :2]) if tree is None else tree
     _, idx = tree.query(centres_bin[:, :2], k=neighbours, distance_upper_bound=radius_m)
     found = idx < len(points_bin)
@@ -122,7 +124,7 @@ def cup_patches(
     normal = vectors[:, :, 0] * np.where(vectors[:, 2:3, 0] < 0, -1.0, 1.0)
     e1, e2 = tangent_frames(normal)
     phi = np.linspace(0.0, 2 * np.pi, 12, endpoint=False)
-    lip = centres_bin[:, None, :] + radius_m * (
+    lip = centres_bin[:, None, :] + (radius_m + CUP_LIP_MARGIN_M) * (
         np.cos(phi)[None, :, None] * e1[:, None, :] + np.sin(phi)[None, :, None] * e2[:, None, :]
     )  # (M, 12, 3) in the fitted plane
     _, nearest = tree.query(lip[..., :2], k=1, distance_upper_bound=CUP_LIP_SEARCH_M)
