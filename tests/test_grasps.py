@@ -27,6 +27,7 @@ from service.grasping.detector import avoided_in_bin
 from service.grasping.grasp_geometry import (
     cup_patches,
     cup_shifts,
+    grip_offset_m,
     gripper_clear_of_walls,
     gripper_opening,
     gripper_rotation,
@@ -96,6 +97,23 @@ def test_gripper_opening_measures_the_part_across_the_closing_line():
     assert depth[0] == pytest.approx(gripper.finger_depth_m)
     assert centre[0, 2] == pytest.approx(0.05 - gripper.finger_depth_m)
     assert width[1] == gripper.max_opening_m, "10 cm does not fit: clipped to the maximum"
+
+
+def test_a_grip_near_one_end_of_a_long_part_is_far_from_its_middle():
+    """A bar 200 mm long along x, 20 mm wide and high, closed across its width: at its middle
+    the part reaches as far either way along the fingers' width; 20 mm from one end it reaches
+    20 mm one way and 180 mm the other, 80 mm off its middle, or 15 mm within a 5 cm reach."""
+    gripper = TwoFingerGripper()
+    grid = HeightmapGrid(BIN[0], BIN[1])
+    xy = grid.centres()
+    bar = (np.abs(xy[..., 0]) < 0.1) & (np.abs(xy[..., 1]) < 0.01)
+    height = np.where(bar, 0.02, 0.0).astype(np.float32)
+    centres = np.array([[0.0, 0.0, 0.005], [0.08, 0.0, 0.005]])
+    theta, width, top = np.zeros(2), np.full(2, 0.026), np.full(2, 0.02)
+    offset = grip_offset_m(height, grid, centres, theta, width, top, gripper, 0.2)
+    np.testing.assert_allclose(offset, [0.0, 0.08], atol=0.002)
+    near = grip_offset_m(height, grid, centres, theta, width, top, gripper, 0.05)
+    np.testing.assert_allclose(near, [0.0, 0.015], atol=0.002)
 
 
 def test_gripper_opening_measures_a_turned_part_at_its_widest_under_the_finger():

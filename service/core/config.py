@@ -48,6 +48,15 @@ CUP_SHIFT_DIRECTIONS = 8
 CUP_SHIFT_MAX_STEP_M = 0.003
 """A shifted cup stays on its candidate's face: the point under it within this of the
 candidate's height (depth noise and a face's tilt over 8 mm, not the step to another part)."""
+GRIP_OFFSET_SCALE_M = 0.10
+"""A gripper grasp is weighted by exp(-offset / this), the offset being how far its centre lies
+from the middle of the part's extent along the fingers' width (grip_offset_m): held far from
+its middle, a long heavy part turns out of the fingers in the lift (a 160 mm steel beam slipped
+out 45-75 mm off its middle). Gripper top-1 on the choice scenes (another seed's
+240 and the val split): 248 -> 262; 3 and 5 cm gave 261 and 262 (docs/picks.md)."""
+GRIP_OFFSET_REACH_M = 0.15
+"""How far each way grip_offset_m follows a part: past the longest parts the renderer makes
+(20 cm), short of the width of a bin."""
 PILE_TOP_WEIGHT_ON_FLOOR = 0.5
 """Every learned or baseline score is weighted from this at the floor to 1 at the cloud's
 highest point: a part under others is often pinned (the suction baseline's weight from the

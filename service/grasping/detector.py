@@ -43,6 +43,8 @@ from service.api.schemas import (
 )
 from service.core.cell import Cell, Workspace
 from service.core.config import (
+    GRIP_OFFSET_REACH_M,
+    GRIP_OFFSET_SCALE_M,
     RANDOM_CONTROL_SEED,
     SUPPORT_CLEARANCE_M,
     EndEffectorConfig,
@@ -80,6 +82,7 @@ from service.grasping.grasp_geometry import (
     GraspPose,
     cup_patches,
     cup_shifts,
+    grip_offset_m,
     gripper_clear_of_walls,
     gripper_opening,
     gripper_rotation,
@@ -555,7 +558,8 @@ class Detector:
         k, m = np.divmod(flat, scores.shape[1])
         contact = points[m].astype(np.float64)
         theta = gripper_angle_rad(k, GRIPPER_ANGLES).astype(np.float64)
-        ranked = scores.ravel()[flat]  # each candidate's score, then times its friction margin
+        # each candidate's score, then times its friction margin and offset weight
+        ranked = scores.ravel()[flat]
         centre, width = np.zeros((0, 3)), np.zeros(0)
         clear, kept = np.zeros(0, dtype=bool), []
         dropped = DropCounts()
@@ -572,7 +576,19 @@ class Detector:
                 avoid=avoid.outside(opening.centre_bin),
             )
             if "gripper" not in self.random:  # the control stays uniform
-                ranked[batch] *= opening.friction_margin(gripper.friction)
+                offset = grip_offset_m(
+                    height,
+                    grid,
+                    opening.centre_bin,
+                    theta[batch],
+                    opening.width_m,
+                    contact[batch][:, 2],
+                    gripper,
+                    GRIP_OFFSET_REACH_M,
+                )  # held far from a long part's middle, it turns out of the fingers
+                ranked[batch] *= opening.friction_margin(gripper.friction) * np.exp(
+                    -offset / GRIP_OFFSET_SCALE_M
+                )
             centre = np.concatenate([centre, opening.centre_bin])
             width = np.concatenate([width, opening.width_m])
             clear = np.concatenate([clear, ok])

@@ -227,6 +227,42 @@ class GripperOpening:
         return measured, np.cos(angle) * np.cos(tilt)
 
 
+def grip_offset_m(
+    height: np.ndarray,
+    grid: HeightmapGrid,
+    centre_bin: np.ndarray,
+    theta_rad: np.ndarray,
+    width_m: np.ndarray,
+    top_m: np.ndarray,
+    gripper: TwoFingerGripper,
+    reach_m: float,
+) -> np.ndarray:
+    """(M,) metres from each grasp's centre to the middle of the part's extent across its
+    closing line: the surface between the fingers followed out both ways along the fingers'
+    width until it first drops `min_depth_m` below the grasp's top (the opening's own test),
+    at most `reach_m` each way. Near one end of a long part the fingers hold it far from its
+    centre of mass, and a heavy part turns out of them in the lift.
+
+    height: (rows, cols) metres, +inf where unknown; centre_bin: (M, 3); theta_rad, width_m,
+    top_m: (M,)."""
+    r = grid.resolution_m
+    steps = np.arange(1, int(np.ceil(reach_m / r)) + 1) * r  # (S,)
+    d = closing_direction(theta_rad)[:, :2]  # (M, 2)
+    q = np.c_[-d[:, 1], d[:, 0]]  # along the fingers' width
+    inside = np.maximum(width_m / 2 - gripper.clearance_m, 0.0)  # the part between the fingers
+    between = np.linspace(-1.0, 1.0, 5)[None, :] * inside[:, None]  # (M, B)
+    extents = []
+    for side in (-1.0, 1.0):
+        line = centre_bin[:, None, :2] + side * steps[None, :, None] * q[:, None, :]  # (M, S, 2)
+        xy = line[:, :, None, :] + between[:, None, :, None] * d[:, None, None, :]
+        drop = (
+            sample_nearest(height, grid.to_pixel(xy)) < top_m[:, None, None] - gripper.min_depth_m
+        )
+        ended = drop.all(axis=2)  # (M, S): nothing between the fingers stands up to the top
+        extents.append(np.where(ended.any(axis=1), steps[ended.argmax(axis=1)] - r / 2, reach_m))
+    return np.abs(extents[1] - extents[0]) / 2
+
+
 def gripper_opening(
     height: np.ndarray,
     grid: HeightmapGrid,
