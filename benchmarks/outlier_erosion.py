@@ -16,11 +16,11 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from service.core.config import SUPPORT_CLEARANCE_M, PipelineConfig
 from service.core.scene import load_scene
 from service.perception import pipeline
+from service.perception.pointcloud import neighbour_distance_cut
 
 FLOORS_MM = (6.0, 8.0)
 
@@ -54,9 +54,9 @@ def main() -> None:
     totals = np.zeros(2 + len(FLOORS_MM))
     for folder in args.scenes:
         points = filtered_cloud(folder, config)
-        distances, _ = cKDTree(points).query(points, k=steps.outlier_neighbors)
-        mean = distances.mean(axis=1)
-        threshold = mean.mean() + steps.outlier_std_ratio * mean.std(ddof=1)
+        mean, threshold = neighbour_distance_cut(
+            points, steps.outlier_neighbors, steps.outlier_std_ratio
+        )
         part = points[:, 2] > SUPPORT_CLEARANCE_M
         removed = [int((part & (mean >= threshold)).sum())] + [
             int((part & (mean >= max(threshold, f / 1000))).sum()) for f in FLOORS_MM

@@ -82,11 +82,21 @@ def outlier_masks(
     (metres): an edge or a thin part on a clean cloud, not a stray reading. One search."""
     if len(points) <= neighbors:
         return np.ones(len(points), dtype=bool), np.zeros(len(points), dtype=bool)
+    mean, cut = neighbour_distance_cut(points, neighbors, std_ratio)
+    inliers = mean < cut
+    return inliers, ~inliers & (mean < floor_m)
+
+
+def neighbour_distance_cut(
+    points: np.ndarray, neighbors: int, std_ratio: float
+) -> tuple[np.ndarray, float]:
+    """The statistical filter's measure: (N,) each point's mean distance (metres) to its
+    `neighbors` nearest points (itself the first of them), and the cut, their average plus
+    `std_ratio` standard deviations. Needs more than `neighbors` points."""
     tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
     distances, _ = tree.query(points, k=neighbors, workers=KNN_WORKERS)
     mean = distances.mean(axis=1)
-    inliers = mean < mean.mean() + std_ratio * mean.std(ddof=1)
-    return inliers, ~inliers & (mean < floor_m)
+    return mean, float(mean.mean() + std_ratio * mean.std(ddof=1))
 
 
 def estimate_normals(
