@@ -7,6 +7,7 @@ import pytest
 
 from service.api.schemas import AvoidRegion, Vector3
 from service.core.config import (
+    GRIPPER_SUPPORT_TIP_HEIGHT_M,
     GRIPPER_TIP_CLEARANCE_M,
     OVERSHADOW_CELL_M,
     OVERSHADOW_RADIUS_M,
@@ -222,8 +223,27 @@ def test_gripper_depth_is_limited_by_what_is_under_the_fingers():
     gripper = TwoFingerGripper()
     grid, height = _box_heightmap(0.03, 0.004)  # a 4 mm plate: fingers reach 4 mm at most
     depth = gripper_opening(height, grid, np.array([[0, 0, 0.004]]), np.zeros(1), gripper).depth_m
-    assert depth[0] == pytest.approx(0.004 - GRIPPER_TIP_CLEARANCE_M, abs=1e-6)
+    assert depth[0] == pytest.approx(0.004 - GRIPPER_SUPPORT_TIP_HEIGHT_M, abs=1e-6)
     assert depth[0] < gripper.min_depth_m
+
+
+def test_fingertips_beside_a_short_part_go_down_to_the_support_not_to_its_noise():
+    """A 9 mm bar on a floor whose cells read up to 3 mm high (depth noise): the fingers stop
+    GRIPPER_SUPPORT_TIP_HEIGHT_M above the support, deep enough to hold it; over a 6 mm part
+    beside the bar (above the support guard) they stop above that part, as before."""
+    gripper = TwoFingerGripper()
+    grid, height = _box_heightmap(0.02, 0.009)
+    rng = np.random.default_rng(0)
+    noisy = np.where(height > 0, height, rng.uniform(-0.003, 0.003, height.shape))
+    contact = np.array([[0.0, 0.0, 0.009]])
+    depth = gripper_opening(noisy, grid, contact, np.zeros(1), gripper).depth_m
+    assert depth[0] == pytest.approx(0.009 - GRIPPER_SUPPORT_TIP_HEIGHT_M, abs=1e-6)
+    assert depth[0] >= gripper.min_depth_m, "deep enough to hold the bar"
+    beside = (np.abs(grid.centres()[..., 1] - 0.02) < 0.006) & (
+        np.abs(grid.centres()[..., 0]) < 0.05
+    )
+    depth = gripper_opening(np.where(beside, 0.006, noisy), grid, contact, np.zeros(1), gripper)
+    assert depth.depth_m[0] == pytest.approx(0.009 - 0.006 - GRIPPER_TIP_CLEARANCE_M, abs=1e-6)
 
 
 def test_tools_that_would_hit_the_walls_are_dropped():

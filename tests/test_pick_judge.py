@@ -265,7 +265,25 @@ def test_graspd_eval_clear_runs_a_small_bin_until_empty_or_five_failures(server,
     assert summary["attempts"] == len(attempts) and summary["parts"] == 3
     assert summary["within_payload"] <= 3 and summary["picked_by"].keys() <= {"suction"}
     assert sum(summary["left_in_bin"].values()) == 3 - run["cleared"] == len(run["left_in_bin"])
-    assert "parts cleared" in (out / "clearing.md").read_text()
+    assert {a["part"] for a in attempts if a.get("part")} <= set(run["drawn"])
+    assert set(entry["pickable_alone"]) == set(run["drawn"])
+    assert summary["pickable_alone"] == sum(entry["pickable_alone"][n] for n in run["drawn"])
+    assert "could pick lying alone" in (out / "clearing.md").read_text()
+
+
+@pytest.mark.slow
+def test_a_part_no_tool_can_hold_is_not_pickable_lying_alone():
+    """The ceiling of a clearing run: a 6 mm steel plate of 0.37 kg is too heavy for the cup
+    and too thin for the fingers in every pose; an 8 mm rod is the gripper's, never the cup's."""
+    from training.data.generate import GeneratorConfig
+    from training.eval.pickable import pickable_alone
+    from training.sim.parts import part_set
+
+    generator = GeneratorConfig()
+    parts = {p.name: p for p in part_set("known")}
+    assert pickable_alone(parts["plate-2holes-140"], ["suction", "gripper"], generator) == 0.0
+    assert pickable_alone(parts["rod-8x80"], ["suction"], generator) == 0.0
+    assert pickable_alone(parts["rod-8x80"], ["gripper"], generator) == 1.0
 
 
 def test_graspd_eval_clear_refuses_an_avoid_radius_the_server_would(capsys):

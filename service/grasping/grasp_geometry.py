@@ -20,7 +20,9 @@ from service.core.config import (
     CUP_SHIFT_MAX_STEP_M,
     CUP_SHIFTS_M,
     GRIPPER_CONTACT_LEVELS,
+    GRIPPER_SUPPORT_TIP_HEIGHT_M,
     GRIPPER_TIP_CLEARANCE_M,
+    SUPPORT_CLEARANCE_M,
     SuctionCup,
     TwoFingerGripper,
 )
@@ -276,9 +278,10 @@ def gripper_opening(
     under the whole finger width (the highest point across it, so a part turned against the
     closing line is measured at its widest) first drops `min_depth_m` below the contact's
     height. The fingertips reach down beside the part, stopping GRIPPER_TIP_CLEARANCE_M above
-    the highest surface under either finger's footprint, at most the finger depth. Where the
-    fingers press (finger_faces) gives the faces' angles: a finger closing on a face turned or
-    sloping beyond the friction cone slides off it.
+    the highest surface under either finger's footprint (GRIPPER_SUPPORT_TIP_HEIGHT_M above the
+    support where that surface is within SUPPORT_CLEARANCE_M of it), at most the finger depth.
+    Where the fingers press (finger_faces) gives the faces' angles: a finger closing on a face
+    turned or sloping beyond the friction cone slides off it.
 
     height: (rows, cols) metres, +inf where unknown; contact_bin: (M, 3); theta_rad: (M,).
     """
@@ -318,7 +321,12 @@ def gripper_opening(
         ],
         axis=0,
     )  # highest surface under either finger's footprint
-    depth = np.clip(top - floor - GRIPPER_TIP_CLEARANCE_M, 0.0, gripper.finger_depth_m)
+    tip = np.where(
+        floor <= SUPPORT_CLEARANCE_M,
+        GRIPPER_SUPPORT_TIP_HEIGHT_M,  # only the support under the fingers: its height is known
+        floor + GRIPPER_TIP_CLEARANCE_M,
+    )
+    depth = np.clip(top - tip, 0.0, gripper.finger_depth_m)
     known = np.where(
         np.isfinite(height), height, np.max(height, initial=0.0, where=np.isfinite(height)) + 1.0
     )

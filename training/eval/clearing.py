@@ -28,8 +28,10 @@ from training.data.generate import (
     render_settled,
 )
 from training.eval.pick_judge import CAUSES, JudgeRules, judge_grasp
+from training.eval.pickable import ALONE_DROPS, pickable_alone
 from training.eval.picks import effectors_of
 from training.progress import Progress
+from training.sim.parts import part_set
 from training.sim.physics import PhysicsConfig, drop
 from training.sim.truth import SceneTruth
 
@@ -136,6 +138,8 @@ def clear_bin(
                     "detail": verdict.detail,
                     "score": grasp.score,
                     "end_effector": grasp.end_effector,
+                    "part": None if verdict.part is None else remaining[verdict.part].name,
+                    "position_world": grasp.poses.world.position.model_dump(),
                     "left": len(remaining),
                     "avoided": len(avoid),
                 }
@@ -164,6 +168,7 @@ def clear_bin(
     return {
         "seed": seed,
         "parts": len(drawn.parts),
+        "drawn": [p.name for p in drawn.parts],
         "within_payload": int(sum(p.mass_kg <= max(payloads) for p in drawn.parts)),
         "cleared": cleared,
         "attempts": attempts,
@@ -171,10 +176,11 @@ def clear_bin(
     }
 
 
-def summarize(bins: list[dict]) -> dict:
+def summarize(bins: list[dict], alone: dict[str, float]) -> dict:
     """Parts cleared (%), attempts per cleared part, failures by cause, bins emptied, picks by
-    end effector, and the parts light enough for the tool at all (the ceiling of parts
-    cleared)."""
+    end effector, and two ceilings of parts cleared: the parts light enough for the tool, and
+    the parts it could pick lying alone (`alone`: each part's pickable_alone share, by name;
+    their sum over the bins' parts)."""
     parts = sum(b["parts"] for b in bins)
     cleared = sum(b["cleared"] for b in bins)
     attempts = sum(len(b["attempts"]) for b in bins)
@@ -185,6 +191,7 @@ def summarize(bins: list[dict]) -> dict:
         "bins": len(bins),
         "parts": parts,
         "within_payload": sum(b["within_payload"] for b in bins),
+        "pickable_alone": sum(alone[name] for b in bins for name in b["drawn"]),
         "cleared": cleared,
         "cleared_share": cleared / parts if parts else None,
         "attempts": attempts,
@@ -223,8 +230,15 @@ def run_clearing(
                 bins.append(clear_bin(client, seed, parts, tool, config, generator, rules))
                 progress.step()
             progress.close()
+            drawn = {name for b in bins for name in b["drawn"]}
+            by_name = {p.name: p for p in part_set(parts)}
+            alone = {
+                name: pickable_alone(by_name[name], effectors_of(tool), generator)
+                for name in sorted(drawn)
+            }
             report["results"].setdefault(tool, {})[parts] = {
-                "summary": summarize(bins),
+                "summary": summarize(bins, alone),
+                "pickable_alone": alone,
                 "bins": bins,
             }
     return report
@@ -249,9 +263,10 @@ def markdown(report: dict) -> str:
             else "no avoid regions sent (each request as if it were the first)."
         ),
         "",
-        "| tool | parts | bins | parts cleared | within the tool's payload | attempts per "
-        "cleared part | bins emptied | picks by end effector | failures by cause |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| tool | parts | bins | parts cleared | within the tool's payload | the tool could "
+        "pick lying alone | attempts per cleared part | bins emptied | picks by end effector | "
+        "failures by cause |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for tool, sets in report["results"].items():
         for parts, entry in sets.items():
@@ -260,9 +275,11 @@ def markdown(report: dict) -> str:
             per = "n/a" if s["attempts_per_part"] is None else f"{s['attempts_per_part']:.2f}"
             failures = ", ".join(f"{k} {v}" for k, v in s["failures"].items()) or "-"
             by = ", ".join(f"{k} {v}" for k, v in s["picked_by"].items()) or "-"
+            alone = s["pickable_alone"]
             lines.append(
                 f"| {tool} | {parts} | {s['bins']} | {s['cleared']} / {s['parts']} ({share}) "
-                f"| {s['within_payload']} | {per} | {s['bins_emptied']} | {by} | {failures} |"
+                f"| {s['within_payload']} | {alone:.1f} ({100 * alone / s['parts']:.1f} %) "
+                f"| {per} | {s['bins_emptied']} | {by} | {failures} |"
             )
     lines.append("")
     for tool, sets in report["results"].items():
@@ -270,7 +287,22 @@ def markdown(report: dict) -> str:
             left = entry["summary"]["left_in_bin"]
             named = ", ".join(f"{k} {v}" for k, v in left.items()) or "nothing"
             lines.append(f"- Left in the {tool} {parts} bins: {named}.")
-    lines += ["", "Causes: " + "; ".join(f"`{k}`: {v}" for k, v in CAUSES.items()), ""]
+    for tool, sets in report["results"].items():
+        for parts, entry in sets.items():
+            short = {k: v for k, v in entry["pickable_alone"].items() if v < 1}
+            named = ", ".join(f"{k} {v:.2f}" for k, v in sorted(short.items())) or "none"
+            lines.append(
+                f"- Drawn in the {tool} {parts} bins, not pickable in every pose: {named}."
+            )
+    lines += [
+        "",
+        f'A part\'s share "lying alone" is of {ALONE_DROPS} drops of it alone into the empty '
+        "bin in which the automatic annotator finds a grasp that holds with the tool; the "
+        "column sums it over the bins' parts.",
+        "",
+        "Causes: " + "; ".join(f"`{k}`: {v}" for k, v in CAUSES.items()),
+        "",
+    ]
     return "\n".join(lines)
 
 
