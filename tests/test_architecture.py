@@ -46,9 +46,14 @@ LAYERS = {
 """Which parts of the service each layer may import (docs/architecture.md)."""
 
 
-SIMULATED_PICKS = {"training.eval.pick_judge", "training.eval.picks", "training.eval.clearing"}
-"""The evaluation modules that lift parts in MuJoCo: the only ones of training/eval that may
-pull it in (docs/architecture.md)."""
+SIMULATED_PICKS = {
+    "training.eval.pick_judge",
+    "training.eval.picks",
+    "training.eval.clearing",
+    "training.eval.pickable",
+}
+"""The evaluation modules that lift or drop parts in MuJoCo: the only ones of training/eval that
+may pull it in (docs/architecture.md)."""
 
 
 def _module_name(path: Path) -> str:
