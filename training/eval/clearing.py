@@ -230,12 +230,14 @@ def run_clearing(
                 bins.append(clear_bin(client, seed, parts, tool, config, generator, rules))
                 progress.step()
             progress.close()
-            drawn = {name for b in bins for name in b["drawn"]}
+            drawn = sorted({name for b in bins for name in b["drawn"]})
             by_name = {p.name: p for p in part_set(parts)}
-            alone = {
-                name: pickable_alone(by_name[name], effectors_of(tool), generator)
-                for name in sorted(drawn)
-            }
+            progress = Progress(len(drawn), f"{tool} {parts} parts dropped alone (the ceiling)")
+            alone = {}
+            for name in drawn:
+                alone[name] = pickable_alone(by_name[name], effectors_of(tool), generator)
+                progress.step()
+            progress.close()
             report["results"].setdefault(tool, {})[parts] = {
                 "summary": summarize(bins, alone),
                 "pickable_alone": alone,
