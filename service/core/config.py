@@ -30,10 +30,10 @@ GRIPPER_SUPPORT_TIP_HEIGHT_M = 0.002
 """Where nothing under either finger stands SUPPORT_CLEARANCE_M above the support, the
 fingertips stop this far above the support's known height (z = 0) rather than
 GRIPPER_TIP_CLEARANCE_M above the highest cell measured there: that cell is the floor's depth
-noise at its highest, so the two margins stacked kept fingers some 4-5 mm up and parts under
-about 11 mm tall lying on the floor got no grasp. This covers the fit's height error (about 1-2
-mm). In-process clearing of another seed's 20 bins, both tools: 119 -> 125 of 167 parts; 1 mm
-gave 126 (docs/picks.md)."""
+noise at its highest, so the two margins stacked kept fingers some 4-5 mm up, and a part lying
+on the floor needed to stand about 10-11 mm (the margins' sum) to be gripped. This covers the
+fit's height error (about 1-2 mm). In-process clearing of another seed's 20 bins, both tools:
+119 -> 125 of 167 parts; 1 mm gave 126 (docs/picks.md)."""
 GRIPPER_CONTACT_LEVELS = (0.2, 0.5)
 """Heights between which a finger's contact face is measured, as fractions of the grip depth
 above the fingertips: the lower half of the grip, where a closing finger presses first on a

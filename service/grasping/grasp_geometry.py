@@ -253,16 +253,37 @@ def grip_offset_m(
     q = np.c_[-d[:, 1], d[:, 0]]  # along the fingers' width
     inside = np.maximum(width_m / 2 - gripper.clearance_m, 0.0)  # the part between the fingers
     between = np.linspace(-1.0, 1.0, 5)[None, :] * inside[:, None]  # (M, B)
-    extents = []
+    spread = between[:, :, None] * d[:, None, :]  # (M, B, 2)
+    ends = _surface_ends(height, grid, centre_bin[:, :2], q, spread, top_m, gripper, steps)
+    minus, plus = (np.where(ended, distance, reach_m) for ended, distance in ends)
+    return np.abs(plus - minus) / 2
+
+
+def _surface_ends(
+    height: np.ndarray,
+    grid: HeightmapGrid,
+    start_xy: np.ndarray,
+    along: np.ndarray,
+    spread: np.ndarray,
+    top_m: np.ndarray,
+    gripper: TwoFingerGripper,
+    steps: np.ndarray,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Where a part ends each way (-along, then +along) from (M, 2) `start_xy`: the first of
+    `steps` (S,) metres out at which the surface under every offset of `spread` ((M, B, 2) or
+    (1, B, 2)) drops `min_depth_m` below `top_m` (M,). Per side, (M,) whether it ended within
+    the steps and (M,) the distance to the middle of the last cell still on the part."""
+    r = grid.resolution_m
+    ends = []
     for side in (-1.0, 1.0):
-        line = centre_bin[:, None, :2] + side * steps[None, :, None] * q[:, None, :]  # (M, S, 2)
-        xy = line[:, :, None, :] + between[:, None, :, None] * d[:, None, None, :]
+        line = start_xy[:, None, :] + side * steps[None, :, None] * along[:, None, :]  # (M, S, 2)
+        xy = line[:, :, None, :] + spread[:, None, :, :]
         drop = (
             sample_nearest(height, grid.to_pixel(xy)) < top_m[:, None, None] - gripper.min_depth_m
         )
-        ended = drop.all(axis=2)  # (M, S): nothing between the fingers stands up to the top
-        extents.append(np.where(ended.any(axis=1), steps[ended.argmax(axis=1)] - r / 2, reach_m))
-    return np.abs(extents[1] - extents[0]) / 2
+        ended = drop.all(axis=2)  # (M, S): nothing across the spread stands up to the top
+        ends.append((ended.any(axis=1), steps[ended.argmax(axis=1)] - r / 2))
+    return ends
 
 
 def gripper_opening(
@@ -299,15 +320,9 @@ def gripper_opening(
         xy = centres[:, :, None, :] + across[None, None, :, None] * q[:, None, None, :]
         return sample_nearest(height, grid.to_pixel(xy)).max(axis=2)
 
-    edges = []
-    for side in (-1.0, 1.0):
-        line = contact_bin[:, None, :2] + side * steps[None, :, None] * d[:, None, :]
-        xy = line[:, :, None, :] + across[None, None, :, None] * q[:, None, None, :]
-        drop = sample_nearest(height, grid.to_pixel(xy)) < top[:, None, None] - gripper.min_depth_m
-        below = drop.all(axis=2)  # (M, S): nothing across the finger stands up to the top
-        first = np.where(below.any(axis=1), below.argmax(axis=1), len(steps) - 1)
-        edges.append(steps[first] - r / 2)
-    minus, plus = edges
+    spread = across[None, :, None] * q[:, None, :]  # (M, A, 2): the finger's width
+    ends = _surface_ends(height, grid, contact_bin[:, :2], d, spread, top, gripper, steps)
+    minus, plus = (np.where(ended, distance, steps[-1] - r / 2) for ended, distance in ends)
     width = np.minimum(minus + plus + 2 * gripper.clearance_m, gripper.max_opening_m)
     centre_xy = contact_bin[:, :2] + ((plus - minus) / 2)[:, None] * d
     thickness = np.linspace(0.0, gripper.finger_thickness_m, 3)
