@@ -21,6 +21,19 @@ def test_voxel_downsample_averages_points_and_colours():
     assert sorted(result.view_ids.tolist()) == [1, 2]
 
 
+def test_voxel_downsample_keeps_each_voxels_mean_and_first_view_in_key_order():
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-0.02, 0.02, (5000, 3))
+    views = rng.integers(0, 4, len(points))
+    result = voxel_downsample(points, 0.004, view_ids=views)
+    groups: dict[tuple[int, ...], list[int]] = {}
+    for i, key in enumerate(map(tuple, np.floor(points / 0.004).astype(int))):
+        groups.setdefault(key, []).append(i)
+    keys = sorted(groups)
+    np.testing.assert_allclose(result.points, [points[groups[k]].mean(axis=0) for k in keys])
+    assert result.view_ids.tolist() == [views[groups[k][0]] for k in keys]
+
+
 def test_normals_of_a_tilted_plane_and_a_sphere():
     rng = np.random.default_rng(0)
     u, v = rng.uniform(-0.2, 0.2, (2, 20000))

@@ -54,13 +54,23 @@ def voxel_downsample(
 
 
 def _voxel_groups(points: np.ndarray, cell_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(N,) each point's voxel, (M,) the first point in each voxel, (M,) points per voxel;
+    voxels in the order of their linear key. What np.unique returns, from one unstable sort:
+    its `return_index` sorts stably (a merge sort), three times slower on these keys."""
     keys = np.floor(points / cell_m).astype(np.int64)
     keys -= keys.min(axis=0)
     dims = keys.max(axis=0) + 1
     linear = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
-    _, first, inverse, counts = np.unique(
-        linear, return_index=True, return_inverse=True, return_counts=True
-    )
+    order = np.argsort(linear)
+    ordered = linear[order]
+    starts_group = np.empty(len(linear), dtype=bool)
+    starts_group[0] = True
+    np.not_equal(ordered[1:], ordered[:-1], out=starts_group[1:])
+    starts = np.flatnonzero(starts_group)
+    inverse = np.empty(len(linear), dtype=np.intp)
+    inverse[order] = np.cumsum(starts_group) - 1
+    first = np.minimum.reduceat(order, starts)
+    counts = np.diff(np.append(starts, len(linear)))
     return inverse, first, counts
 
 
