@@ -11,7 +11,7 @@ from service.core.config import PipelineConfig
 from service.perception.pipeline import preprocess
 from training.data.annotation_tools import BAD, GOOD, NEUTRAL, PixelLine, read_pat_mask, via_export
 from training.data.generate import GeneratorConfig, generate_scene
-from training.data.labelled_scene import load_labelled_scene, point_labels
+from training.data.labelled_scene import annotated_good, load_labelled_scene, point_labels
 from training.data.labels_3d import lines_to_pixels
 
 CONFIG = GeneratorConfig()
@@ -114,3 +114,29 @@ def test_users_scene_prepared_annotated_and_read(tmp_path, sample_scene):
     suction, gripper = labels.suction, labels.gripper
     assert (suction == GOOD).sum() > 0 and (suction == BAD).sum() > 0
     assert (gripper[0] == GOOD).sum() > 0 and (gripper[4] == BAD).sum() > 0
+
+
+def test_a_scene_counts_as_annotated_good_only_for_a_tool_with_a_good_grasp(tmp_path, sample_scene):
+    from training.cli.graspd_data import main
+
+    folder = tmp_path / "cell"
+    shutil.copytree(sample_scene, folder)
+    assert main(["heightmap", str(folder)]) == 0
+    spec = json.loads((folder / "labels.json").read_text())
+    named = (("void", NEUTRAL), ("good", GOOD), ("bad", BAD))
+    config = {"labels": {n: {"id": i, "name": n} for n, i in named}}
+    (folder / "config.json").write_text(json.dumps(config))
+    ids = np.zeros((480, 640), np.uint8)
+    ids[250:270, 250:400] = BAD
+    Image.fromarray(ids).save(folder / "view.color_mask.png")
+    size = (folder / "heightmap.png").stat().st_size
+    via = folder / spec["gripper"]["file"]
+    via.write_text(json.dumps(via_export([PixelLine(60, 60, 66, 60, BAD)], "heightmap.png", size)))
+    assert annotated_good(folder) == {"suction": False, "gripper": False}
+
+    ids[200:201, 300:301] = GOOD  # one pixel is enough
+    Image.fromarray(ids).save(folder / "view.color_mask.png")
+    assert annotated_good(folder) == {"suction": True, "gripper": False}
+    lines = [PixelLine(60, 60, 66, 60, BAD), PixelLine(150, 100, 150, 106, GOOD)]
+    via.write_text(json.dumps(via_export(lines, "heightmap.png", size)))
+    assert annotated_good(folder) == {"suction": True, "gripper": True}

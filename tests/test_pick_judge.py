@@ -196,6 +196,7 @@ def test_graspd_eval_picks_judges_a_running_servers_grasps(
     import json
 
     from training.cli.graspd_eval import main
+    from training.data.labelled_scene import annotated_good
     from training.eval.pick_judge import CAUSES
 
     port = server.http_port if transport == "http" else server.grpc_port
@@ -215,7 +216,10 @@ def test_graspd_eval_picks_judges_a_running_servers_grasps(
         summary = entry["summary"]
         assert summary["scenes"] == 1 and summary["refused"] == 0
         assert summary["top1_success"] in (0.0, 1.0)
+        good = annotated_good(tiny_dataset / "scenes" / scene["scene"])[effector]
+        assert scene["annotated_good"] is good and summary["annotated_good"] == float(good)
     assert "top-1 success" in (out / "picks.md").read_text()
+    assert "a good grasp annotated" in (out / "picks.md").read_text()
     (both,) = report["results"]["both"]["test1"]["scenes"]  # a cell holding both tools
     assert both["scorer"] == "model + hybrid" and len(both["verdicts"]) == 5
     rates = [v["pick_rate"] for v in both["verdicts"]]

@@ -32,6 +32,7 @@ from service.perception.heightmap import HeightmapGrid, fill_holes, heightmap
 from service.perception.pipeline import PreprocessResult, fuse_views
 from training.data.annotation_tools import (
     BAD,
+    GOOD,
     AnnotationError,
     PixelLine,
     pat_mask_name,
@@ -183,6 +184,26 @@ def load_labelled_scene(folder: str | Path) -> LabelledScene:
         view: read_part_image(folder / name) for view, name in (spec.part_images or {}).items()
     }
     return LabelledScene(scene, spec, masks, lines, folder, parts)
+
+
+def annotated_good(folder: str | Path) -> dict[str, bool]:
+    """Per end effector the scene is annotated for, whether some grasp of it is marked good: a
+    suction pixel in any view's mask, a gripper line. Reads only labels.json and the label
+    files, not the images."""
+    folder = Path(folder)
+    spec = read_labels_spec(folder)
+    good = {}
+    if spec.suction:
+        config = folder / spec.suction.config if spec.suction.config else None
+        good["suction"] = any(
+            bool((read_pat_mask(folder / name, config) == GOOD).any())
+            for name in spec.suction.masks.values()
+        )
+    if spec.gripper:
+        g = spec.gripper
+        lines = read_via_lines(folder / g.file, g.image, g.attribute)
+        good["gripper"] = any(line.label == GOOD for line in lines)
+    return good
 
 
 def point_labels(

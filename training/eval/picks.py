@@ -29,6 +29,7 @@ from training.data.dataset import (
     folders_by_split,
     generator_seeds,
 )
+from training.data.labelled_scene import annotated_good
 from training.eval.pick_judge import CAUSES, JudgeRules, judge_grasp
 from training.progress import Progress
 from training.sim.truth import SceneTruth
@@ -62,11 +63,18 @@ def judge_scene(
     """One scene, one tool (TOOLS): the server's top-5 grasps for it judged (for both, the
     first five of the answer over both end effectors, each by its own), or why it refused."""
     wanted = effectors_of(tool)
+    good = annotated_good(folder)
+    annotated = {"annotated_good": any(good.get(e, False) for e in wanted)}
     options = DetectOptions(end_effectors=wanted, top_k=TOP_K, frames=["world"])
     try:
         response = client.detect(load_request(folder, options))
     except ClientError as exc:
-        return {"scene": folder.name, "refused": exc.kind.value, "message": exc.message}
+        return {
+            "scene": folder.name,
+            "refused": exc.kind.value,
+            "message": exc.message,
+            **annotated,
+        }
     truth = SceneTruth.from_folder(folder)
     verdicts = []
     for g in [g for g in response.grasps if g.end_effector in wanted][:TOP_K]:
@@ -89,12 +97,15 @@ def judge_scene(
         "version": " + ".join(s.version for s in scorers) or None,
         "warnings": response.warnings,
         "verdicts": verdicts,
+        **annotated,
     }
 
 
 def summarize(results: list[dict]) -> dict:
     """Top-1 success over all scenes (a refusal or no grasp counts as a failed pick) with its
-    95 % Wilson interval, over answered scenes, top-5 success, refusals and failure causes."""
+    95 % Wilson interval, over answered scenes, top-5 success, refusals, failure causes, and
+    the ceiling: the share of scenes whose annotation marks some grasp of the tool good (the
+    annotator's rules, without the judge's approach and lift)."""
     scenes = len(results)
     answered = [r for r in results if r.get("verdicts")]
     top1 = sum(r["verdicts"][0]["success"] for r in answered)
@@ -113,6 +124,7 @@ def summarize(results: list[dict]) -> dict:
         "top5_any_success": any5 / len(answered) if answered else None,
         "top1_failures": dict(causes.most_common()),
         "scorers": sorted({str(r.get("scorer")) for r in answered}),
+        "annotated_good": sum(r["annotated_good"] for r in results) / scenes if scenes else None,
     }
 
 
@@ -160,8 +172,9 @@ def markdown(report: dict) -> str:
         "grasp, counts as a failed pick.",
         "",
         "| end effector | split | scorer | scenes | top-1 success [95 % Wilson] | of answered "
-        "| top-5 grasps | any of top 5 | refused / no grasp | top-1 failures |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| top-5 grasps | any of top 5 | a good grasp annotated | refused / no grasp "
+        "| top-1 failures |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for effector, splits in report["results"].items():
         for split, entry in splits.items():
@@ -173,9 +186,18 @@ def markdown(report: dict) -> str:
                 f"| {effector} | {PICK_SPLITS[split]} | {', '.join(s['scorers'])} | "
                 f"{s['scenes']} | {_pc(s['top1_success'])}{interval} | "
                 f"{_pc(s['top1_success_answered'])} | {_pc(s['top5_grasps_success'])} | "
-                f"{_pc(s['top5_any_success'])} | {s['refused']} / {s['no_grasp']} | {failures} |"
+                f"{_pc(s['top5_any_success'])} | {_pc(s['annotated_good'])} | "
+                f"{s['refused']} / {s['no_grasp']} | {failures} |"
             )
-    lines += ["", "Causes: " + "; ".join(f"`{k}`: {v}" for k, v in CAUSES.items()), ""]
+    lines += [
+        "",
+        "A good grasp annotated: the scenes whose annotation (the generator's annotator: seal or "
+        "grip, a free part, payload) marks some grasp of the tool good, the ceiling a perfect "
+        "ranking would reach if the judge's approach and lift agreed with the annotator.",
+        "",
+        "Causes: " + "; ".join(f"`{k}`: {v}" for k, v in CAUSES.items()),
+        "",
+    ]
     return "\n".join(lines)
 
 
