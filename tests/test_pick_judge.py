@@ -188,6 +188,26 @@ def test_a_picks_report_names_every_split_it_may_judge():
     assert "n/a" in text
 
 
+def test_the_splits_chart_draws_each_figure_as_a_bar_of_its_height():
+    """A bar per figure and split, its height the figure's share of the axis; a missing figure
+    leaves a gap, the same colour names the same figure in every split."""
+    from training.eval.charts import bar_chart
+
+    image = bar_chart({"val": {"a": 0.5, "b": None}, "test1": {"a": 1.0, "b": 0.25}}, "t", "y")
+    legend = 40  # rows below the title and the legend's swatches
+
+    def bars(color: tuple[int, int, int]) -> list[int]:
+        """Heights in rows of the runs of columns painted `color`, left to right."""
+        painted = (image[legend:] == color).all(axis=2)
+        columns = np.flatnonzero(painted.any(axis=0))
+        runs = np.split(columns, np.flatnonzero(np.diff(columns) > 1) + 1)
+        return [int(painted[:, run].sum(axis=0).max()) for run in runs]
+
+    a, b = bars((30, 110, 220)), bars((220, 80, 30))
+    assert len(a) == 2 and len(b) == 1  # "b" of val is missing: no bar
+    assert abs(a[0] / a[1] - 0.5) < 0.03 and abs(b[0] / a[1] - 0.25) < 0.03
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("transport", ["http", "grpc"])
 def test_graspd_eval_picks_judges_a_running_servers_grasps(
@@ -220,6 +240,8 @@ def test_graspd_eval_picks_judges_a_running_servers_grasps(
         assert scene["annotated_good"] is good and summary["annotated_good"] == float(good)
     assert "top-1 success" in (out / "picks.md").read_text()
     assert "a good grasp annotated" in (out / "picks.md").read_text()
+    for effector in ("suction", "gripper", "both"):  # the splits against their ceiling
+        assert (out / f"splits-{effector}.png").stat().st_size > 0
     (both,) = report["results"]["both"]["test1"]["scenes"]  # a cell holding both tools
     assert both["scorer"] == "model + hybrid" and len(both["verdicts"]) == 5
     rates = [v["pick_rate"] for v in both["verdicts"]]

@@ -264,7 +264,8 @@ def _picks_parser(sub: argparse._SubParsersAction) -> None:
         "rules plus the approach, then a 10 cm lift in MuJoCo), and write OUT/picks.json and "
         "OUT/picks.md: top-1 success with a 95 % Wilson interval, top-5 success, the share of "
         "scenes with a good grasp annotated (a ceiling estimate), refusals and failure causes; "
-        "and worst-EFFECTOR.jpg, the most confident failures. The scorer is the "
+        "splits-EFFECTOR.png, those figures as bars per split; and worst-EFFECTOR.jpg, the most "
+        "confident failures. The scorer is the "
         "server's: graspd serve --models models for the networks, --suction-scorer baseline for "
         "the non-learned one, --suction-scorer random --gripper-scorer random for the control.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,

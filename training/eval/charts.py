@@ -50,3 +50,52 @@ def line_chart(
             draw.ellipse([px - 3, py - 3, px + 3, py + 3], fill=color)
         draw.text((width - right - 170, top + 8 + 14 * i), f"-- {name}", fill=color, font=font)
     return np.asarray(image)
+
+
+def bar_chart(
+    groups: dict[str, dict[str, float | None]],
+    title: str,
+    y_label: str,
+    size: tuple[int, int] = (640, 360),
+) -> np.ndarray:
+    """Grouped bars from 0 to 1: a group per key of `groups`, in each a bar per key of its
+    dict, the same names and colours in every group, each bar's value over it; None leaves a
+    gap."""
+    width, height = size
+    left, right, top, bottom = 60, 20, 50, 40
+    image = Image.new("RGB", size, (255, 255, 255))
+    draw = ImageDraw.Draw(image)
+    font = ImageFont.load_default()
+    names = list(dict.fromkeys(name for bars in groups.values() for name in bars))
+    palette = [(30, 110, 220), (220, 80, 30), (40, 160, 70), (150, 60, 190), (120, 120, 120)]
+    plot_h = height - top - bottom
+    headroom = 1.1  # the axis runs to 1.1, so a bar at 1 keeps its label inside the frame
+
+    def y_at(value: float) -> float:
+        return top + (1 - value / headroom) * plot_h
+
+    for tick in np.linspace(0, 1, 6):
+        py = y_at(tick)
+        draw.line([(left, py), (width - right, py)], fill=(225, 225, 225))
+        draw.text((left - 30, py - 5), f"{tick:.1f}", fill=(0, 0, 0), font=font)
+    slot = (width - left - right) / max(len(groups), 1)
+    bar = 0.8 * slot / max(len(names), 1)
+    for g, (group, bars) in enumerate(groups.items()):
+        x0 = left + g * slot + 0.1 * slot
+        for i, name in enumerate(names):
+            value = bars.get(name)
+            if value is None or not np.isfinite(value):
+                continue
+            px = x0 + i * bar
+            py = y_at(value)
+            draw.rectangle([px, py, px + bar - 2, top + plot_h], fill=palette[i % len(palette)])
+            draw.text((px, py - 12), f"{100 * value:.0f}", fill=(0, 0, 0), font=font)
+        draw.text((x0, height - bottom + 8), group, fill=(0, 0, 0), font=font)
+    draw.rectangle([left, top, width - right, top + plot_h], outline=(0, 0, 0))
+    draw.text((left, 8), title, fill=(0, 0, 0), font=font)
+    draw.text((6, top - 14), y_label, fill=(0, 0, 0), font=font)
+    for i, name in enumerate(names):
+        x = left + 160 * i
+        draw.rectangle([x, 26, x + 10, 34], fill=palette[i % len(palette)])
+        draw.text((x + 14, 24), name, fill=(0, 0, 0), font=font)
+    return np.asarray(image)

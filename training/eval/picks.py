@@ -30,6 +30,7 @@ from training.data.dataset import (
     generator_seeds,
 )
 from training.data.labelled_scene import annotated_good
+from training.eval.charts import bar_chart
 from training.eval.pick_judge import CAUSES, JudgeRules, judge_grasp
 from training.progress import Progress
 from training.sim.truth import SceneTruth
@@ -253,12 +254,30 @@ def worst_cases_sheet(report: dict, data: Path, effector: str) -> Image.Image | 
     return sheet
 
 
+def splits_chart(report: dict, effector: str) -> np.ndarray:
+    """(H, W, 3) uint8: per split, the top-1 success, any of the top 5, and the ceiling (a good
+    grasp annotated) of one end effector, as bars."""
+    groups = {
+        split: {
+            "top-1": s["top1_success"],
+            "any of top 5": s["top5_any_success"],
+            "a good grasp annotated": s["annotated_good"],
+        }
+        for split, s in ((k, v["summary"]) for k, v in report["results"][effector].items())
+    }
+    return bar_chart(groups, f"{effector}: picked, of the scenes", "share")
+
+
 def write_picks_report(report: dict, folder: Path, data: Path | None = None) -> str:
-    """picks.json (every verdict), picks.md and, given the dataset, worst-EFFECTOR.jpg (the
-    most confident failures); returns the Markdown."""
+    """picks.json (every verdict), picks.md, splits-EFFECTOR.png (the splits' figures against
+    their ceiling) and, given the dataset, worst-EFFECTOR.jpg (the most confident failures);
+    returns the Markdown."""
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "picks.json").write_text(json.dumps(report, indent=1) + "\n")
     text = markdown(report)
+    for effector in report["results"]:
+        Image.fromarray(splits_chart(report, effector)).save(folder / f"splits-{effector}.png")
+        text += f"\n![{effector}: top-1, top 5 and the ceiling per split](splits-{effector}.png)\n"
     if data is not None:
         for effector in report["results"]:
             sheet = worst_cases_sheet(report, data, effector)
