@@ -257,14 +257,14 @@ def worst_cases_sheet(report: dict, data: Path, effector: str) -> Image.Image | 
 def splits_chart(report: dict, effector: str) -> np.ndarray:
     """(H, W, 3) uint8: per split, the top-1 success, any of the top 5, and the ceiling (a good
     grasp annotated) of one end effector, as bars."""
-    groups = {
-        split: {
+    groups = {}
+    for split, entry in report["results"][effector].items():
+        s = entry["summary"]
+        groups[split] = {
             "top-1": s["top1_success"],
             "any of top 5": s["top5_any_success"],
             "a good grasp annotated": s["annotated_good"],
         }
-        for split, s in ((k, v["summary"]) for k, v in report["results"][effector].items())
-    }
     return bar_chart(groups, f"{effector}: picked, of the scenes", "share")
 
 
