@@ -165,21 +165,14 @@ def load_labelled_scene(folder: str | Path) -> LabelledScene:
     folder = Path(folder)
     spec = read_labels_spec(folder)
     scene = load_scene(folder)
-    masks = {}
-    if spec.suction:
-        for view, name in spec.suction.masks.items():
-            if not 0 <= view < len(scene.views):
-                raise AnnotationError(
-                    f"{folder / LABELS_FILE}: suction mask for view {view}, "
-                    f"but the scene has {len(scene.views)} views"
-                )
-            config = folder / spec.suction.config if spec.suction.config else None
-            masks[view] = read_pat_mask(folder / name, config)
-    lines: list[GripperLine] = []
-    if spec.gripper:
-        g = spec.gripper
-        drawn = read_via_lines(folder / g.file, g.image, g.attribute)
-        lines = lines_from_pixels(drawn, g.grid)
+    for view in spec.suction.masks if spec.suction else ():
+        if not 0 <= view < len(scene.views):
+            raise AnnotationError(
+                f"{folder / LABELS_FILE}: suction mask for view {view}, "
+                f"but the scene has {len(scene.views)} views"
+            )
+    masks, drawn = _read_annotations(folder, spec)
+    lines = lines_from_pixels(drawn, spec.gripper.grid) if spec.gripper else []
     parts = {
         view: read_part_image(folder / name) for view, name in (spec.part_images or {}).items()
     }
@@ -192,18 +185,29 @@ def annotated_good(folder: str | Path) -> dict[str, bool]:
     files, not the images."""
     folder = Path(folder)
     spec = read_labels_spec(folder)
+    masks, drawn = _read_annotations(folder, spec)
     good = {}
     if spec.suction:
+        good["suction"] = any(bool((mask == GOOD).any()) for mask in masks.values())
+    if spec.gripper:
+        good["gripper"] = any(line.label == GOOD for line in drawn)
+    return good
+
+
+def _read_annotations(
+    folder: Path, spec: LabelsSpec
+) -> tuple[dict[int, np.ndarray], list[PixelLine]]:
+    """The suction masks by view ((H, W) uint8 classes) and the gripper lines as drawn on the
+    heightmap image, as labels.json names them (empty where it names none)."""
+    masks = {}
+    if spec.suction:
         config = folder / spec.suction.config if spec.suction.config else None
-        good["suction"] = any(
-            bool((read_pat_mask(folder / name, config) == GOOD).any())
-            for name in spec.suction.masks.values()
-        )
+        masks = {view: read_pat_mask(folder / n, config) for view, n in spec.suction.masks.items()}
+    drawn: list[PixelLine] = []
     if spec.gripper:
         g = spec.gripper
-        lines = read_via_lines(folder / g.file, g.image, g.attribute)
-        good["gripper"] = any(line.label == GOOD for line in lines)
-    return good
+        drawn = read_via_lines(folder / g.file, g.image, g.attribute)
+    return masks, drawn
 
 
 def point_labels(

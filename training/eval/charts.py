@@ -6,6 +6,9 @@ from __future__ import annotations
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+PALETTE = [(30, 110, 220), (220, 80, 30), (40, 160, 70), (150, 60, 190), (120, 120, 120)]
+"""Series colours, in order, for every chart."""
+
 
 def line_chart(
     series: dict[str, tuple[list[float], list[float]]],
@@ -40,9 +43,8 @@ def line_chart(
     draw.text((left, 10), title, fill=(0, 0, 0), font=font)
     draw.text((width // 2 - 60, height - 24), x_label, fill=(0, 0, 0), font=font)
     draw.text((6, top - 16), y_label, fill=(0, 0, 0), font=font)
-    palette = [(30, 110, 220), (220, 80, 30), (40, 160, 70), (150, 60, 190), (120, 120, 120)]
     for i, (name, (xs, ys)) in enumerate(series.items()):
-        color = palette[i % len(palette)]
+        color = PALETTE[i % len(PALETTE)]
         points = [at(x, y) for x, y in zip(xs, ys, strict=True) if y is not None and np.isfinite(y)]
         if len(points) > 1:
             draw.line(points, fill=color, width=2)
@@ -67,7 +69,6 @@ def bar_chart(
     draw = ImageDraw.Draw(image)
     font = ImageFont.load_default()
     names = list(dict.fromkeys(name for bars in groups.values() for name in bars))
-    palette = [(30, 110, 220), (220, 80, 30), (40, 160, 70), (150, 60, 190), (120, 120, 120)]
     plot_h = height - top - bottom
     headroom = 1.1  # the axis runs to 1.1, so a bar at 1 keeps its label inside the frame
 
@@ -88,7 +89,7 @@ def bar_chart(
                 continue
             px = x0 + i * bar
             py = y_at(value)
-            draw.rectangle([px, py, px + bar - 2, top + plot_h], fill=palette[i % len(palette)])
+            draw.rectangle([px, py, px + bar - 2, top + plot_h], fill=PALETTE[i % len(PALETTE)])
             draw.text((px, py - 12), f"{100 * value:.0f}", fill=(0, 0, 0), font=font)
         draw.text((x0, height - bottom + 8), group, fill=(0, 0, 0), font=font)
     draw.rectangle([left, top, width - right, top + plot_h], outline=(0, 0, 0))
@@ -96,6 +97,6 @@ def bar_chart(
     draw.text((6, top - 14), y_label, fill=(0, 0, 0), font=font)
     for i, name in enumerate(names):
         x = left + 160 * i
-        draw.rectangle([x, 26, x + 10, 34], fill=palette[i % len(palette)])
+        draw.rectangle([x, 26, x + 10, 34], fill=PALETTE[i % len(PALETTE)])
         draw.text((x + 14, 24), name, fill=(0, 0, 0), font=font)
     return np.asarray(image)
