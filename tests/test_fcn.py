@@ -171,6 +171,38 @@ def test_a_budget_stops_fcn_training_before_its_steps(tiny_dataset, tmp_path):
     assert (tmp_path / "fcn" / "fcn.pt").exists()
 
 
+def test_a_stopped_fcn_run_resumes_to_the_weights_of_one_unbroken_run(tiny_dataset, tmp_path):
+    """Three steps, then the same command for six: the network, the losses and the time spent
+    are those of one run of six steps (the batches drawn on from the same random state); a
+    run with other settings in that folder is refused."""
+    folders = folders_by_split(tiny_dataset)["train"]
+    settings = {"effector": "suction", "scale": 0.25, "checkpoint_every": 2}
+    whole = train_fcn(FcnConfig(steps=6, **settings), folders, tmp_path / "whole")
+    first = train_fcn(FcnConfig(steps=3, **settings), folders, tmp_path / "parts")
+    assert first["steps"] == 3 and first["stopped"] == "steps"
+    parts = train_fcn(FcnConfig(steps=6, **settings), folders, tmp_path / "parts")
+    assert parts["steps"] == 6 and parts["losses"] == whole["losses"]
+    assert [(s["from_step"], s["to_step"]) for s in parts["sittings"]] == [(0, 3), (3, 6)]
+    assert parts["wall_time_s"] > first["wall_time_s"]
+    trained = [load_fcn(tmp_path / run)[1].state_dict() for run in ("whole", "parts")]
+    for name, tensor in trained[0].items():
+        assert torch.equal(tensor, trained[1][name]), name
+    with pytest.raises(ValueError, match="other settings"):
+        train_fcn(FcnConfig(steps=8, **{**settings, "lr": 0.01}), folders, tmp_path / "parts")
+
+
+def test_graspd_train_fcn_trains_into_the_folder_the_benchmark_reads(tiny_dataset, tmp_path):
+    from training.cli.graspd_train_fcn import main
+
+    out = tmp_path / "fcn" / "suction-r18"
+    argv = ["suction", "--data", str(tiny_dataset), "--out", str(out), "--steps", "2"]
+    assert main([*argv, "--scale", "0.25"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 2 and (out / "fcn.pt").exists()
+    assert main([*argv, "--scale", "0.5"]) == 2, "another run's folder is refused"
+    assert main(["suction", "--data", str(tmp_path), "--out", str(out)]) == 2, "no train scenes"
+
+
 def _paper_labelled(tiny_dataset, tmp_path):
     folder = folders_by_split(tiny_dataset)["test1"][0]
     (scene,) = cached_scenes([folder], tmp_path / "cache", PipelineConfig(), labels="paper")

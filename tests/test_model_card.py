@@ -2,6 +2,7 @@
 a card that pins it; the cards shipped in models/ are valid, name trained networks and load."""
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -156,6 +157,10 @@ def test_the_papers_benchmark_runs_on_the_papers_labels_and_says_so(tmp_path, bo
     assert main([*argv, "--points", "256", "--labels", "paper", "--out", str(out)]) == 0
     report = (out / "gcn-vs-fcn.md").read_text()
     assert "--labels paper" in report and "Labels: **paper**" in report
+    for effector in ("suction", "gripper"):
+        data, run = (os.path.relpath(p) for p in (both_tests_dataset, tmp_path / "fcn"))
+        assert f"`graspd-train-fcn {effector} --data {data} --out {run}/{effector}-r18 " in report
+    assert "--depth 18 --steps 2 --scale 0.5`" in report
     figures = json.loads((out / "gcn-vs-fcn.json").read_text())
     gcn = next(m for n, m in figures["methods"]["suction"].items() if n.startswith("GCN"))
     assert gcn["test1"]["labels"] == "paper" and "its ONNX file" in gcn["unit"]

@@ -68,6 +68,7 @@ def test_train_flags_are_the_train_config_fields(monkeypatch):
         (["graspd", "preprocess", "--help"], ["GRASPD_MIN_CONFIDENCE", "--rim-width"]),
         (["graspd", "detect", "--help"], ["GRASPD_URL", "--top-k"]),
         (["graspd-train", "--help"], ["GRASPD_TRAIN_STEPS", "--decay-every", "--checkpoint-every"]),
+        (["graspd-train-fcn", "--help"], ["GRASPD_TRAIN_FCN_BUDGET_MINUTES", "--threads"]),
         (["graspd-eval", "--help"], ["precision", "benchmark"]),
         (["graspd-eval", "benchmark", "--help"], ["--fcn-steps", "gcn-vs-fcn.md"]),
         (["graspd-eval", "precision", "--help"], ["--method", "--splits"]),

@@ -98,6 +98,8 @@ def run_benchmark(args: BenchmarkConfig) -> Path:
             "scale": summary["config"]["scale"],
             "wall_time_s": summary["wall_time_s"],
             "hardware": summary["hardware"],
+            "sittings": len(summary.get("sittings", [None])),
+            "command": fcn_command(args.data, run_dir, summary["config"]),
         }
         fcn = f"FCN ResNet-{args.fcn_depth}"
         methods[f"{fcn}, {FCN_PIXELS}"] = {
@@ -239,7 +241,14 @@ def report(results: dict, example: str, args: BenchmarkConfig) -> str:
         f"- All on this machine ({results['hardware']}, no GPU). FCN: SGD, learning rate "
         "0.001 constant, momentum 0.99, batch 1 (suction) / 2 (gripper), neutral pixels at "
         f"zero loss, as the paper; but {_trained(fcn['suction']['training'])} (suction) and "
-        f"{_trained(fcn['gripper']['training'])} (gripper) instead of 5000 and 20000 steps.",
+        f"{_trained(fcn['gripper']['training'])} (gripper) instead of 5000 and 20000 steps. "
+        "Trained by "
+        + " and ".join(f"`{fcn[e]['training']['command']}`" for e in ("suction", "gripper"))
+        + " (the same command resumes a stopped run; its budget counts the training time of "
+        "all its sittings, "
+        + " and ".join(f"{fcn[e]['training']['sittings']} here for {e}" for e in fcn)
+        + "). Their last weights are scored: no validation chose them, where each GCN's card "
+        "names the step its val split chose.",
         "- The FCN twice: *its pixels* scores every pixel of its own input against its 2D "
         "annotations (the paper's way, always the paper's labels); *at the sampled points* "
         "reads its score maps at the very points the GCN and the baseline rank (suction: the "
@@ -370,6 +379,22 @@ def _dots(image: np.ndarray, uv: np.ndarray, scores: np.ndarray) -> None:
     for (u, v), s in zip(np.rint(uv).astype(int), np.clip(scores, 0, 1), strict=True):
         if 1 <= u < w - 1 and 1 <= v < h - 1:
             image[v - 1 : v + 2, u - 1 : u + 2] = [255 * s, 255 * s**2, 40]
+
+
+def fcn_command(data: Path, run_dir: Path, config: dict) -> str:
+    """The graspd-train-fcn command that trains (or resumes) the FCN of `run_dir` as `config`
+    (its summary's) was trained."""
+    words = [
+        f"graspd-train-fcn {config['effector']} --data {_relative(data)} --out "
+        f"{_relative(run_dir)} --depth {config['depth']} --steps {config['steps']}"
+    ]
+    if config.get("budget_minutes") is not None:
+        words.append(f"--budget-minutes {config['budget_minutes']:g}")
+    if config["effector"] == "suction":
+        words.append(f"--scale {config['scale']:g}")
+    if config.get("threads"):
+        words.append(f"--threads {config['threads']}")
+    return " ".join(words)
 
 
 def _trained(training: dict) -> str:

@@ -1,7 +1,9 @@
 """Training and scoring of the FCN baseline as the paper lists it (Sec. 4.3): SGD, constant
 learning rate 0.001, momentum 0.99, batch 1 (suction) or 2 (gripper), neutral pixels at zero
 loss. Scores are the softmax probability of "good" per pixel, evaluated by the metric code the
-GCN uses (training.eval.precision.Precision) on pixels instead of points."""
+GCN uses (training.eval.precision.Precision) on pixels instead of points. A run checkpoints
+as it goes and resumes where it stopped, its budget summed over the sittings, so that a budget
+longer than one sitting can be spent in several."""
 
 from __future__ import annotations
 
@@ -30,6 +32,8 @@ from training.fcn.two_stream_fcn import TwoStreamFCN, parameters
 from training.progress import Progress
 
 IGNORE = -100
+CHECKPOINT = "checkpoint.pt"
+"""A run's last saved state (network, optimizer, random states, steps, time spent)."""
 
 
 class FcnConfig(BaseModel):
@@ -43,8 +47,11 @@ class FcnConfig(BaseModel):
     budget_minutes: float | None = Field(
         None,
         gt=0,
-        description="stop once training has run this long, before --steps (after one step "
-        "at least)",
+        description="stop once training has run this long, summed over resumes, before "
+        "--steps (after one step at least)",
+    )
+    checkpoint_every: int = Field(
+        100, ge=1, description="steps between checkpoints (a stopped run resumes from the last)"
     )
     lr: float = Field(0.001, gt=0)
     momentum: float = Field(0.99, ge=0, lt=1)
@@ -89,22 +96,44 @@ def _batch(config: FcnConfig, folders: list[Path], rng: np.random.Generator):
 
 
 def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
-    """Train on the labelled scene folders; writes fcn.pt and summary.json to `out`."""
+    """Train on the labelled scene folders, or resume the run OUT/checkpoint.pt holds, until
+    --steps or the budget; writes fcn.pt and summary.json to `out`."""
     if config.threads:
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     model = TwoStreamFCN(config.depth)
     optimizer = torch.optim.SGD(model.parameters(), lr=config.lr, momentum=config.momentum)
+    steps, elapsed, losses, sittings = 0, 0.0, [], []
+    checkpoint = out / CHECKPOINT
+    if checkpoint.exists():
+        state = torch.load(checkpoint, weights_only=False)
+        if _identity(state["config"]) != _identity(config.model_dump()):
+            raise ValueError(f"{checkpoint} is a run with other settings; use another folder")
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        rng.bit_generator.state = state["numpy_rng"]
+        torch.set_rng_state(state["torch_rng"])
+        steps, elapsed, losses, sittings = (
+            state[k] for k in ("steps", "elapsed_s", "losses", "sittings")
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    sitting = {"hardware": hardware(), "from_step": steps}
+
+    def save() -> None:
+        sitting["to_step"] = steps
+        _save(checkpoint, {
+            "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+            "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+            "steps": steps, "elapsed_s": elapsed, "losses": losses,
+            "sittings": [*sittings, sitting], "config": config.model_dump(),
+        })  # fmt: skip
+
     model.train()
-    losses = []
-    start = time.perf_counter()
     budget_s = None if config.budget_minutes is None else 60 * config.budget_minutes
-    progress = Progress(config.steps, f"FCN {config.effector} steps")
-    steps = 0
-    while steps < config.steps and (
-        steps == 0 or budget_s is None or time.perf_counter() - start < budget_s
-    ):
+    progress = Progress(config.steps, f"FCN {config.effector} steps", done=steps)
+    while steps < config.steps and (steps == 0 or budget_s is None or elapsed < budget_s):
+        start = time.perf_counter()
         color, depth, target = _batch(config, folders, rng)
         logits = model(color, depth)
         if (target != IGNORE).any():
@@ -114,21 +143,46 @@ def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
             optimizer.step()
             losses.append(float(loss.detach()))
         steps += 1
+        elapsed += time.perf_counter() - start
         progress.step()
+        if steps % config.checkpoint_every == 0:
+            save()
     progress.close()
-    out.mkdir(parents=True, exist_ok=True)
+    save()
     torch.save(model.state_dict(), out / "fcn.pt")
+    sittings = [*sittings, sitting]
     summary = {
         "config": config.model_dump(),
         "parameters": parameters(model),
         "steps": steps,
-        "stopped": "steps" if steps == config.steps else "budget",
+        "stopped": "steps" if steps >= config.steps else "budget",
         "losses": losses,
-        "wall_time_s": time.perf_counter() - start,
-        "hardware": f"{cpu_model()}, {torch.get_num_threads()} torch threads",
+        "wall_time_s": elapsed,
+        "hardware": "; ".join(dict.fromkeys(s["hardware"] for s in sittings)),
+        "sittings": sittings,
     }
     (out / "summary.json").write_text(json.dumps(summary))
     return summary
+
+
+def hardware() -> str:
+    """The machine a sitting of training ran on."""
+    return f"{cpu_model()}, {torch.get_num_threads()} torch threads"
+
+
+def _identity(config: dict) -> dict:
+    """What makes a run the same run: everything but how long it goes, how often it saves
+    and how many threads it has."""
+    free = {"steps", "budget_minutes", "checkpoint_every", "threads"}
+    return {k: v for k, v in FcnConfig.model_validate(config).model_dump().items() if k not in free}
+
+
+def _save(path: Path, state: dict) -> None:
+    """torch.save to a temporary file and then its name, so a killed run leaves the last
+    whole checkpoint."""
+    temp = path.with_suffix(".tmp")
+    torch.save(state, temp)
+    temp.rename(path)
 
 
 def load_fcn(out: Path) -> tuple[FcnConfig, TwoStreamFCN]:
