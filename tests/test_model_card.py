@@ -153,7 +153,8 @@ def test_the_papers_benchmark_runs_on_the_papers_labels_and_says_so(tmp_path, bo
 
     out = tmp_path / "docs"
     argv = ["benchmark", "--data", str(both_tests_dataset), "--fcn", str(tmp_path / "fcn")]
-    argv += ["--fcn-steps", "2", "2", "--gcn", str(MODELS / "suction.json"), "--runs", "1"]
+    argv += ["--fcn-steps", "2", "2", "--gcn", str(MODELS / "suction.json")]
+    argv += [str(MODELS / "gripper.json"), "--runs", "1"]
     assert main([*argv, "--points", "256", "--labels", "paper", "--out", str(out)]) == 0
     report = (out / "gcn-vs-fcn.md").read_text()
     assert "--labels paper" in report and "Labels: **paper**" in report
@@ -168,6 +169,9 @@ def test_the_papers_benchmark_runs_on_the_papers_labels_and_says_so(tmp_path, bo
     assert sorted(fcn) == ["FCN ResNet-18, at the sampled points", "FCN ResNet-18, its pixels"]
     points = fcn["FCN ResNet-18, at the sampled points"]
     assert points["test1"]["labels"] == "paper" and points["unit"].startswith("points (256")
+    served = "hybrid: GCN fast x baseline, as the service scores by default"
+    assert served in figures["methods"]["gripper"] and served not in figures["methods"]["suction"]
+    assert figures["methods"]["gripper"][served]["test1"]["labels"] == "paper"
 
 
 def test_a_cuda_session_that_fell_back_to_the_cpu_is_refused_only_when_cuda_was_demanded():

@@ -23,10 +23,16 @@ from service.core.version import cpu_model
 from service.grasping.inference import AffordanceModel
 from service.grasping.model_card import ModelCard, load_card, pipeline_for
 from service.perception.pipeline import PreprocessResult, preprocess
+from service.serve.settings import ServerSettings
 from training.data.dataset import SPLIT_NAMES, dataset_end_effectors, folders_by_split
 from training.data.labelled_scene import LABEL_MODES, load_labelled_scene
 from training.eval.charts import line_chart
-from training.eval.evaluate import baseline_method, card_method, evaluate_on_splits
+from training.eval.evaluate import (
+    baseline_method,
+    card_method,
+    evaluate_on_splits,
+    hybrid_method,
+)
 from training.eval.fcn_at_points import fcn_point_method
 from training.eval.precision import TOP_PERCENT
 from training.fcn.train_fcn import (
@@ -140,6 +146,21 @@ def run_benchmark(args: BenchmarkConfig) -> Path:
                     labels=args.labels,
                 ),
             }
+            if ServerSettings.model_fields[f"{effector}_scorer"].default == "hybrid":
+                name = f"hybrid: GCN {card.variant} x baseline, as the service scores by default"
+                methods[name] = {
+                    "unit": f"points ({card.points} sampled, {card.evaluation.runs} runs, "
+                    "its ONNX file)",
+                    "training": None,
+                    **evaluate_on_splits(
+                        args.data,
+                        hybrid_method(path, end_effectors),
+                        list(SPLIT_NAMES),
+                        card.evaluation.runs,
+                        card.points,
+                        labels=args.labels,
+                    ),
+                }
         baseline = baseline_method(effector, end_effectors)
         methods["non-learned baseline"] = {
             "unit": f"points ({args.points} sampled, {args.runs} runs)",
