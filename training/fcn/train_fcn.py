@@ -131,7 +131,9 @@ def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
 
     model.train()
     budget_s = None if config.budget_minutes is None else 60 * config.budget_minutes
-    progress = Progress(config.steps, f"FCN {config.effector} steps", done=steps)
+    progress = Progress(
+        config.steps, f"FCN {config.effector} steps", done=steps, budget_s=budget_s, spent_s=elapsed
+    )
     while steps < config.steps and (steps == 0 or budget_s is None or elapsed < budget_s):
         start = time.perf_counter()
         color, depth, target = _batch(config, folders, rng)

@@ -227,7 +227,13 @@ def train(data: Path, out: Path, config: TrainConfig, workers: int = 1) -> dict:
     if new_log:
         writer.writerow(["step", "loss", "lr", "labelled_points", "seconds"])
     budget_s = None if config.budget_minutes is None else 60 * config.budget_minutes
-    progress = Progress(config.steps, f"{config.effector} steps", done=step)
+    progress = Progress(
+        config.steps,
+        f"{config.effector} steps",
+        done=step,
+        budget_s=budget_s,
+        spent_s=elapsed + validation_s,
+    )
     model.train()
     last, stopped = {}, "steps"
     while step < config.steps:
