@@ -259,7 +259,8 @@ def report(results: dict, example: str, args: BenchmarkConfig) -> str:
     lines += [
         "## How the runs were made, and where they depart from the paper",
         "",
-        f"- All on this machine ({results['hardware']}, no GPU). FCN: SGD, learning rate "
+        f"- Every method scored on this machine ({results['hardware']}, no GPU); each was "
+        "trained where its row's hardware says. FCN: SGD, learning rate "
         "0.001 constant, momentum 0.99, batch 1 (suction) / 2 (gripper), neutral pixels at "
         f"zero loss, as the paper; but {_trained(fcn['suction']['training'])} (suction) and "
         f"{_trained(fcn['gripper']['training'])} (gripper) instead of 5000 and 20000 steps. "
@@ -293,9 +294,10 @@ def report(results: dict, example: str, args: BenchmarkConfig) -> str:
         "annotation was made in), padded to a square and turned to each of the 16 angles; "
         "labels are the pixels within each line's length of its centre, the GCN's rule. The "
         "GCN reads the service's own preprocessing, with the bin localized.",
-        "- The FCN is deterministic: one evaluation run (std 0). The GCN figures are those its "
-        "model card records (graspd-export scoring the ONNX file through onnxruntime, with the "
-        "card's number of samplings); the baseline is scored here.",
+        "- The FCN is deterministic: one evaluation run (std 0). The GCNs are scored here too, "
+        "their ONNX files through onnxruntime on the preprocessing their cards pin, with their "
+        "cards' number of samplings and this report's labels (graspd-export's figures in a "
+        "card come from the same scoring, on the labels the card names).",
         "",
     ]
     for effector, methods in results["methods"].items():
