@@ -14,15 +14,16 @@ from service.core.geometry import invert, transform_points
 from service.core.scene import load_scene
 from service.grasping.gripper_angles import GRIPPER_ANGLES, closing_direction
 from service.perception.heightmap import HeightmapGrid, heightmap
-from training.data.annotation_tools import GOOD, PixelLine
+from training.data.annotation_tools import BAD, GOOD, PixelLine
 from training.data.cache import cached_scenes
 from training.data.dataset import folders_by_split
-from training.data.labelled_scene import read_labels_spec
+from training.data.labelled_scene import read_labels_spec, read_part_image
 from training.eval.fcn_at_points import gripper_maps_at_points, suction_map_at_points
 from training.eval.precision import Precision, mean_std
 from training.fcn.fcn_inputs import (
     gripper_heightmap,
     gripper_rotation,
+    heightmap_off_part,
     line_labels,
     suction_image,
     turn,
@@ -169,6 +170,27 @@ def test_a_budget_stops_fcn_training_before_its_steps(tiny_dataset, tmp_path):
     summary = train_fcn(config, folders_by_split(tiny_dataset)["train"], tmp_path / "fcn")
     assert summary["steps"] == 1 and summary["stopped"] == "budget"
     assert (tmp_path / "fcn" / "fcn.pt").exists()
+
+
+def test_whole_scene_labels_make_every_pixel_that_shows_no_part_bad(tiny_dataset):
+    """As the GCN's points: under `scene` labels a pixel of the camera image or of the
+    heightmap whose surface shows no part is bad; on parts the annotations stay as they are."""
+    folder = folders_by_split(tiny_dataset)["train"][0]
+    spec = read_labels_spec(folder)
+    off_part = read_part_image(folder / spec.part_images[0]) == -1
+    scene, paper = (suction_image(folder, 0.25, mode).labels for mode in ("scene", "paper"))
+    assert off_part.mean() > 0.5 and (paper[off_part] != BAD).any()
+    assert (scene[off_part] == BAD).all()
+    np.testing.assert_array_equal(scene[~off_part], paper[~off_part])
+    scene, paper = (gripper_heightmap(folder, labels_mode=mode) for mode in ("scene", "paper"))
+    height = scene.height[scene.inside].reshape(spec.gripper.grid.shape) * 0.1
+    floor = np.zeros_like(scene.inside)
+    floor[scene.inside] = heightmap_off_part(folder, spec, height).ravel()
+    assert 0.3 < floor[scene.inside].mean() < 1.0
+    assert (scene.labels[:, floor] == BAD).all() and (paper.labels[:, floor] != BAD).any()
+    on_part = scene.inside & ~floor
+    np.testing.assert_array_equal(scene.labels[:, on_part], paper.labels[:, on_part])
+    assert (scene.labels[:, ~scene.inside] == 0).all(), "the padding stays neutral"
 
 
 def test_a_stopped_fcn_run_resumes_to_the_weights_of_one_unbroken_run(tiny_dataset, tmp_path):

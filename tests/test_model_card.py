@@ -161,7 +161,8 @@ def test_the_papers_benchmark_runs_on_the_papers_labels_and_says_so(tmp_path, bo
     for effector in ("suction", "gripper"):
         data, run = (os.path.relpath(p) for p in (both_tests_dataset, tmp_path / "fcn"))
         assert f"`graspd-train-fcn {effector} --data {data} --out {run}/{effector}-r18 " in report
-    assert "--depth 18 --steps 2 --scale 0.5`" in report
+    assert "--depth 18 --steps 2 --labels paper --scale 0.5`" in report
+    assert "trained on paper labels (suction) and paper labels (gripper)" in report
     figures = json.loads((out / "gcn-vs-fcn.json").read_text())
     gcn = next(m for n, m in figures["methods"]["suction"].items() if n.startswith("GCN"))
     assert gcn["test1"]["labels"] == "paper" and "its ONNX file" in gcn["unit"]

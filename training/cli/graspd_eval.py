@@ -228,9 +228,8 @@ def _benchmark_parser(sub: argparse._SubParsersAction) -> None:
         "--labels",
         choices=sorted(LABEL_MODES),
         default="paper",
-        help="per-point labels (the default reproduces the paper; the FCN's pixel figures "
-        "always read its 2D annotations): "
-        + "; ".join(f"{k}: {v}" for k, v in LABEL_MODES.items()),
+        help="labels of the points and of the FCN's pixels, and of the FCNs it trains (the "
+        "default reproduces the paper): " + "; ".join(f"{k}: {v}" for k, v in LABEL_MODES.items()),
     )
     p.add_argument("--out", type=Path, default=Path("docs"), help="folder of the report")
     p.set_defaults(run=_run_benchmark)

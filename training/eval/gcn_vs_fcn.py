@@ -3,10 +3,10 @@ effector and test set: the non-learned baseline, the GCNs (their ONNX files thro
 onnxruntime, from their model cards) and the two-stream FCN (trained unless its run folder
 already holds one, for a number of steps or a wall-time budget), with the same metric code.
 The FCN is scored twice, each labelled: on its own pixels against its 2D annotations (the
-paper's way), and read at the points the GCN and the baseline rank, against the same per-point
-labels (`training.eval.fcn_at_points`: the same candidates). Then OUT/gcn-vs-fcn.md with the
-tables, the precision curves, example overlays and who wins by how much, next to the paper's
-claim."""
+paper's way; under whole-scene labels its pixels showing no part are bad), and read at the
+points the GCN and the baseline rank, against the same per-point labels
+(`training.eval.fcn_at_points`: the same candidates). Then OUT/gcn-vs-fcn.md with the tables,
+the precision curves, example overlays and who wins by how much, next to the paper's claim."""
 
 from __future__ import annotations
 
@@ -67,8 +67,8 @@ class BenchmarkConfig:
     points: int
     out: Path
     labels: str = "paper"
-    """The per-point labels (the FCN's pixel figures always read its 2D annotations, the
-    paper's labels)."""
+    """The labels of points and of the FCN's pixels (LABEL_MODES); a missing FCN is trained
+    on them."""
 
 
 FCN_PIXELS = "its pixels"
@@ -94,6 +94,7 @@ def run_benchmark(args: BenchmarkConfig) -> Path:
                 depth=args.fcn_depth,
                 steps=steps,
                 budget_minutes=args.fcn_budget_minutes,
+                labels=args.labels,
             )
             train_fcn(config, by_split["train"], run_dir)
         summary = json.loads((run_dir / "summary.json").read_text())
@@ -102,6 +103,7 @@ def run_benchmark(args: BenchmarkConfig) -> Path:
             "stopped": summary["stopped"],
             "budget_minutes": summary["config"]["budget_minutes"],
             "scale": summary["config"]["scale"],
+            "labels": summary["config"].get("labels", "paper"),
             "wall_time_s": summary["wall_time_s"],
             "hardware": summary["hardware"],
             "sittings": len(summary.get("sittings", [None])),
@@ -109,9 +111,9 @@ def run_benchmark(args: BenchmarkConfig) -> Path:
         }
         fcn = f"FCN ResNet-{args.fcn_depth}"
         methods[f"{fcn}, {FCN_PIXELS}"] = {
-            "unit": "pixels (all of its image; its 2D annotations, the paper's labels)",
+            "unit": f"pixels (all of its image; its 2D annotations, {args.labels} labels)",
             "training": training,
-            **{s: evaluate_fcn(run_dir, by_split[s]) for s in SPLIT_NAMES},
+            **{s: evaluate_fcn(run_dir, by_split[s], args.labels) for s in SPLIT_NAMES},
         }
         mine = {path: card for path, card in cards.items() if card.effector == effector}
         preprocessing = next(iter(mine.values())).preprocessing if mine else None
@@ -262,7 +264,9 @@ def report(results: dict, example: str, args: BenchmarkConfig) -> str:
         f"- Every method scored on this machine ({results['hardware']}, no GPU); each was "
         "trained where its row's hardware says. FCN: SGD, learning rate "
         "0.001 constant, momentum 0.99, batch 1 (suction) / 2 (gripper), neutral pixels at "
-        f"zero loss, as the paper; but {_trained(fcn['suction']['training'])} (suction) and "
+        "zero loss, as the paper; trained on "
+        + " and ".join(f"{fcn[e]['training']['labels']} labels ({e})" for e in fcn)
+        + f"; but {_trained(fcn['suction']['training'])} (suction) and "
         f"{_trained(fcn['gripper']['training'])} (gripper) instead of 5000 and 20000 steps. "
         "Trained by "
         + " and ".join(f"`{fcn[e]['training']['command']}`" for e in ("suction", "gripper"))
@@ -272,7 +276,8 @@ def report(results: dict, example: str, args: BenchmarkConfig) -> str:
         + "). Their last weights are scored: no validation chose them, where each GCN's card "
         "names the step its val split chose.",
         "- The FCN twice: *its pixels* scores every pixel of its own input against its 2D "
-        "annotations (the paper's way, always the paper's labels); *at the sampled points* "
+        "annotations (the paper's way; under whole-scene labels, pixels that show no part "
+        "are bad); *at the sampled points* "
         "reads its score maps at the very points the GCN and the baseline rank (suction: the "
         "pixel each point projects to in the camera image, where the depth agrees; gripper: "
         "the point's pixel of the annotation heightmap, each angle's map turned back), "
@@ -413,6 +418,7 @@ def fcn_command(data: Path, run_dir: Path, config: dict) -> str:
     ]
     if config.get("budget_minutes") is not None:
         words.append(f"--budget-minutes {config['budget_minutes']:g}")
+    words.append(f"--labels {config.get('labels', 'paper')}")
     if config["effector"] == "suction":
         words.append(f"--scale {config['scale']:g}")
     if config.get("threads"):

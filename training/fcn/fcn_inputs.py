@@ -7,6 +7,10 @@ GCN's labels come from).
   square and turned so that closing direction k lies along the image's +u (horizontal grasps,
   as Zeng et al.), for each of the 16 angles; labels = the pixels within each line's length of
   its centre, in the rotations of its angle and its opposite (the GCN's rule, on pixels).
+
+Under whole-scene labels (`LABEL_MODES`, the GCN's default) every pixel whose surface shows no
+part in the scene's part images is bad as well, as the GCN's points are; scenes without part
+images (a user's) keep their annotations as they are.
 """
 
 from __future__ import annotations
@@ -19,10 +23,25 @@ import torch
 from PIL import Image
 from torch.nn import functional as F
 
+from service.core.geometry import transform_points
 from service.core.scene import PNG_DEPTH_UNIT_M, load_scene
 from service.grasping.gripper_angles import GRIPPER_ANGLES, angle_index
-from training.data.annotation_tools import GOOD, NEUTRAL, PixelLine, read_pat_mask, read_via_lines
-from training.data.labelled_scene import HEIGHTMAP_DEPTH, read_labels_spec
+from training.data.annotation_tools import (
+    BAD,
+    GOOD,
+    NEUTRAL,
+    PixelLine,
+    read_pat_mask,
+    read_via_lines,
+)
+from training.data.labelled_scene import (
+    HEIGHTMAP_DEPTH,
+    LabelMode,
+    LabelsSpec,
+    read_labels_spec,
+    read_part_image,
+)
+from training.data.labels_3d import view_point_values
 
 HEIGHT_SCALE_M = 0.1
 """Heights and depths are fed in units of 10 cm."""
@@ -38,13 +57,18 @@ class SuctionImage:
     """(H, W) uint8 classes at the camera's full resolution."""
 
 
-def suction_image(folder: Path, scale: float = 1.0) -> SuctionImage:
-    """View 0 of a labelled scene and its suction mask."""
+def suction_image(
+    folder: Path, scale: float = 1.0, labels_mode: LabelMode = "scene"
+) -> SuctionImage:
+    """View 0 of a labelled scene and its suction mask (under whole-scene labels, bad wherever
+    view 0's part image shows no part)."""
     spec = read_labels_spec(folder)
     scene = load_scene(folder)
     view = scene.views[0]
     config = folder / spec.suction.config if spec.suction.config else None
     labels = read_pat_mask(folder / spec.suction.masks[0], config)
+    if labels_mode == "scene" and 0 in (spec.part_images or {}):
+        labels[read_part_image(folder / spec.part_images[0]) == -1] = BAD
     h, w = view.size
     size = (max(16, round(w * scale)), max(16, round(h * scale)))
     color = np.asarray(Image.fromarray(view.color).resize(size, Image.BILINEAR), np.float32)
@@ -73,7 +97,11 @@ class GripperHeightmap:
     """(16, S, S) uint8 classes per rotation, before turning."""
 
 
-def gripper_heightmap(folder: Path, multiple: int = 16) -> GripperHeightmap:
+def gripper_heightmap(
+    folder: Path, multiple: int = 16, labels_mode: LabelMode = "scene"
+) -> GripperHeightmap:
+    """The annotation heightmap of a labelled scene, padded to a square whose side is a
+    multiple of `multiple`, with its per-rotation labels."""
     spec = read_labels_spec(folder)
     g = spec.gripper
     color = np.asarray(Image.open(folder / g.image).convert("RGB"), np.float32) / 255.0 - 0.5
@@ -89,8 +117,29 @@ def gripper_heightmap(folder: Path, multiple: int = 16) -> GripperHeightmap:
     inside[top : top + rows, left : left + cols] = True
     lines = read_via_lines(folder / g.file, g.image, g.attribute)
     labels = line_labels(lines, (side, side), (left, top))
+    if labels_mode == "scene" and spec.part_images:
+        off_part = np.zeros((side, side), bool)
+        off_part[top : top + rows, left : left + cols] = heightmap_off_part(folder, spec, height)
+        labels[:, off_part] = BAD
     labels[:, ~inside] = NEUTRAL
     return GripperHeightmap(canvas, heights, inside, labels)
+
+
+def heightmap_off_part(folder: Path, spec: LabelsSpec, height_m: np.ndarray) -> np.ndarray:
+    """(rows, cols) bool: heightmap pixels whose surface point (its centre at its height, the
+    floor's 0 where it has none) a view with a part image sees showing no part, as
+    `training.data.labelled_scene.point_labels` finds the GCN's off-part points."""
+    g = spec.gripper
+    rows, cols = height_m.shape
+    v, u = np.mgrid[0:rows, 0:cols]
+    xy_bin = g.grid.to_bin(np.c_[u.ravel(), v.ravel()].astype(float))
+    points_bin = np.c_[xy_bin, height_m.ravel().astype(float)]
+    points_world = transform_points(np.asarray(g.T_world_bin), points_bin)
+    images = {view: read_part_image(folder / name) for view, name in spec.part_images.items()}
+    part = view_point_values(
+        points_world, load_scene(folder).views, images, -2, np.int64, "part image"
+    )
+    return (part == -1).reshape(rows, cols)
 
 
 def line_labels(
@@ -114,7 +163,7 @@ def line_labels(
             target[row] |= near
     labels = np.full(good.shape, NEUTRAL, np.uint8)
     labels[good & ~bad] = GOOD
-    labels[bad & ~good] = 2
+    labels[bad & ~good] = BAD
     return labels
 
 

@@ -20,6 +20,7 @@ from torch.nn import functional as F
 from service.core.version import cpu_model
 from service.grasping.gripper_angles import GRIPPER_ANGLES
 from training.data.annotation_tools import BAD, GOOD
+from training.data.labelled_scene import LabelMode
 from training.eval.precision import Precision, mean_std
 from training.fcn.fcn_inputs import (
     GripperHeightmap,
@@ -57,6 +58,11 @@ class FcnConfig(BaseModel):
     momentum: float = Field(0.99, ge=0, lt=1)
     batch: int | None = Field(None, ge=1, description="paper: 1 suction, 2 gripper")
     scale: float = Field(0.5, gt=0, le=1, description="suction input scale (paper: 1)")
+    labels: LabelMode = Field(
+        "scene",
+        description="pixel labels: scene (whole-scene truth: pixels showing no part are bad, "
+        "as the GCN's points) or paper (only the annotations count)",
+    )
     seed: int = 0
     threads: int = Field(0, ge=0)
 
@@ -73,7 +79,7 @@ def _targets(labels: torch.Tensor) -> torch.Tensor:
 def _batch(config: FcnConfig, folders: list[Path], rng: np.random.Generator):
     picks = rng.integers(len(folders), size=config.batch_size)
     if config.effector == "suction":
-        images = [suction_image(folders[i], config.scale) for i in picks]
+        images = [suction_image(folders[i], config.scale, config.labels) for i in picks]
         color = torch.from_numpy(np.stack([s.color for s in images]))
         depth = torch.from_numpy(np.stack([s.depth for s in images]))
         labels = torch.stack(
@@ -88,7 +94,10 @@ def _batch(config: FcnConfig, folders: list[Path], rng: np.random.Generator):
         )
         return color, depth, _targets(labels)
     parts = [
-        gripper_rotation(gripper_heightmap(folders[i]), int(rng.integers(GRIPPER_ANGLES)))
+        gripper_rotation(
+            gripper_heightmap(folders[i], labels_mode=config.labels),
+            int(rng.integers(GRIPPER_ANGLES)),
+        )
         for i in picks
     ]
     color, height, labels, inside = (torch.stack(x) for x in zip(*parts, strict=True))
@@ -197,10 +206,10 @@ def load_fcn(out: Path) -> tuple[FcnConfig, TwoStreamFCN]:
 
 @torch.no_grad()
 def suction_scores(
-    model: TwoStreamFCN, folder: Path, scale: float
+    model: TwoStreamFCN, folder: Path, scale: float, labels_mode: LabelMode = "scene"
 ) -> tuple[np.ndarray, np.ndarray]:
     """(H, W) probability of good at full resolution, and the (H, W) labels."""
-    image = suction_image(folder, scale)
+    image = suction_image(folder, scale, labels_mode)
     logits = model(torch.from_numpy(image.color)[None], torch.from_numpy(image.depth)[None])
     probs = F.softmax(logits, dim=1)[:, GOOD : GOOD + 1]
     full = F.interpolate(probs, size=image.labels.shape, mode="bilinear", align_corners=False)
@@ -218,9 +227,11 @@ def _all_rotations(heightmap) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 @torch.no_grad()
-def gripper_scores(model: TwoStreamFCN, folder: Path) -> list[tuple[np.ndarray, np.ndarray]]:
+def gripper_scores(
+    model: TwoStreamFCN, folder: Path, labels_mode: LabelMode = "scene"
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per rotation: (M,) probabilities of good and (M,) labels of the heightmap's pixels."""
-    heightmap = gripper_heightmap(folder)
+    heightmap = gripper_heightmap(folder, labels_mode=labels_mode)
     probs = F.softmax(model(*_all_rotations(heightmap)), dim=1)[:, GOOD]
     out = []
     for k in range(GRIPPER_ANGLES):
@@ -245,18 +256,20 @@ def gripper_score_map(model: TwoStreamFCN, folder: Path) -> np.ndarray:
     return best[ys.min() : ys.max() + 1, xs.min() : xs.max() + 1]
 
 
-def evaluate_fcn(out: Path, folders: list[Path]) -> dict:
-    """The paper's figures of a trained FCN on a test split (deterministic: one run)."""
+def evaluate_fcn(out: Path, folders: list[Path], labels_mode: LabelMode | None = None) -> dict:
+    """The paper's figures of a trained FCN on a test split, on its pixels against
+    `labels_mode` (default: the labels it was trained on); deterministic: one run."""
     config, model = load_fcn(out)
+    labels_mode = labels_mode or config.labels
     precision = Precision()
     start = time.perf_counter()
     progress = Progress(len(folders), f"FCN {config.effector} scenes scored")
     for folder in folders:
         if config.effector == "suction":
-            scores, labels = suction_scores(model, folder, config.scale)
+            scores, labels = suction_scores(model, folder, config.scale, labels_mode)
             precision.add(scores.ravel(), labels.ravel())
         else:
-            for scores, labels in gripper_scores(model, folder):
+            for scores, labels in gripper_scores(model, folder, labels_mode):
                 precision.add(scores, labels)
         progress.step()
     progress.close()
