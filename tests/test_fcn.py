@@ -206,6 +206,8 @@ def test_a_stopped_fcn_run_resumes_to_the_weights_of_one_unbroken_run(tiny_datas
     assert parts["steps"] == 6 and parts["losses"] == whole["losses"]
     assert [(s["from_step"], s["to_step"]) for s in parts["sittings"]] == [(0, 3), (3, 6)]
     assert parts["wall_time_s"] > first["wall_time_s"]
+    again = train_fcn(FcnConfig(steps=6, **settings), folders, tmp_path / "parts")
+    assert again["sittings"] == parts["sittings"], "a sitting that trained nothing is not one"
     trained = [load_fcn(tmp_path / run)[1].state_dict() for run in ("whole", "parts")]
     for name, tensor in trained[0].items():
         assert torch.equal(tensor, trained[1][name]), name

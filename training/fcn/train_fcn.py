@@ -129,13 +129,17 @@ def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     sitting = {"hardware": hardware(), "from_step": steps}
 
-    def save() -> None:
+    def all_sittings() -> list[dict]:
+        """The earlier sittings and this one, if it has trained."""
         sitting["to_step"] = steps
+        return [*sittings, sitting] if steps > sitting["from_step"] else sittings
+
+    def save() -> None:
         _save(checkpoint, {
             "model": model.state_dict(), "optimizer": optimizer.state_dict(),
             "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
             "steps": steps, "elapsed_s": elapsed, "losses": losses,
-            "sittings": [*sittings, sitting], "config": config.model_dump(),
+            "sittings": all_sittings(), "config": config.model_dump(),
         })  # fmt: skip
 
     model.train()
@@ -161,7 +165,7 @@ def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
     progress.close()
     save()
     torch.save(model.state_dict(), out / "fcn.pt")
-    sittings = [*sittings, sitting]
+    sittings = all_sittings()
     summary = {
         "config": config.model_dump(),
         "parameters": parameters(model),
