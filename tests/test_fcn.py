@@ -4,6 +4,7 @@ evaluation is the GCN's metric code."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -225,6 +226,21 @@ def test_graspd_train_fcn_trains_into_the_folder_the_benchmark_reads(tiny_datase
     assert summary["steps"] == 2 and (out / "fcn.pt").exists()
     assert main([*argv, "--scale", "0.5"]) == 2, "another run's folder is refused"
     assert main(["suction", "--data", str(tmp_path), "--out", str(out)]) == 2, "no train scenes"
+
+
+def test_an_fcn_is_not_trained_on_scenes_without_its_end_effectors_annotations(
+    tiny_dataset, tmp_path
+):
+    folders = []
+    for folder in folders_by_split(tiny_dataset)["train"][:2]:
+        copy = tmp_path / folder.name
+        shutil.copytree(folder, copy)
+        folders.append(copy)
+    labels = json.loads((folders[1] / "labels.json").read_text())
+    (folders[1] / "labels.json").write_text(json.dumps({**labels, "gripper": None}))
+    with pytest.raises(ValueError, match=f"{folders[1]}: no gripper annotations.*1 of the 2"):
+        train_fcn(FcnConfig(effector="gripper", steps=1), folders, tmp_path / "run")
+    assert not (tmp_path / "run").exists()
 
 
 def _paper_labelled(tiny_dataset, tmp_path):

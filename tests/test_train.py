@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from training.cli.graspd_eval import main as eval_main
-from training.data.dataset import MANIFEST_FILE
+from training.data.dataset import MANIFEST_FILE, folders_by_split
 from training.gcn.train_gcn import TrainConfig, load_model, make_schedule, train
 
 
@@ -264,3 +264,15 @@ def test_dense_gripper_labels_need_the_simulators_truth(tmp_path, tiny_dataset):
     config = TrainConfig(effector="gripper", gripper_labels="dense", steps=1, points=256)
     with pytest.raises(ValueError, match="no dense gripper labels"):
         train(data, tmp_path / "run", config)
+
+
+def test_graspd_train_names_a_broken_labels_file_instead_of_failing(tiny_dataset, tmp_path, capsys):
+    from training.cli.graspd_train import main
+
+    data = tmp_path / "data"
+    shutil.copytree(tiny_dataset, data, ignore=shutil.ignore_patterns("cache"))
+    broken = folders_by_split(data)["train"][1] / "labels.json"
+    broken.write_text("{")
+    argv = ["suction", "--data", str(data), "--out", str(tmp_path / "run"), "--steps", "1"]
+    assert main([*argv, "--points", "256"]) == 2
+    assert str(broken) in capsys.readouterr().err

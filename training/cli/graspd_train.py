@@ -10,7 +10,7 @@ from pathlib import Path
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from service.cli.options import OptionError, add_settings_flags, settings_from_flags
-from service.core.errors import EXIT_REFUSED
+from service.core.errors import EXIT_REFUSED, GraspdError
 from training.cli.workers import add_workers_option
 from training.gcn.train_config import TrainConfig
 
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         settings = settings_from_flags(TrainSettings, args)
         config = TrainConfig.model_validate(settings.model_dump())
         last = train(args.data, args.out, config, args.workers)
-    except (OptionError, ValueError) as exc:
+    except (OptionError, ValueError, GraspdError) as exc:
         print(f"graspd-train: {exc}", file=sys.stderr)
         return EXIT_REFUSED
     print(

@@ -11,7 +11,7 @@ from pathlib import Path
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from service.cli.options import OptionError, add_settings_flags, settings_from_flags
-from service.core.errors import EXIT_REFUSED
+from service.core.errors import EXIT_REFUSED, GraspdError
 from training.fcn.train_fcn import CHECKPOINT, FcnConfig
 
 
@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
         if not folders:
             raise ValueError(f"{args.data}: no train scenes")
         summary = train_fcn(config, folders, args.out)
-    except (OptionError, ValueError) as exc:
+    except (OptionError, ValueError, GraspdError) as exc:
         print(f"graspd-train-fcn: {exc}", file=sys.stderr)
         return EXIT_REFUSED
     print(

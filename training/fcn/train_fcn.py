@@ -20,7 +20,7 @@ from torch.nn import functional as F
 from service.core.version import cpu_model
 from service.grasping.gripper_angles import GRIPPER_ANGLES
 from training.data.annotation_tools import BAD, GOOD
-from training.data.labelled_scene import LabelMode
+from training.data.labelled_scene import LabelMode, read_labels_spec
 from training.eval.precision import Precision, mean_std
 from training.fcn.fcn_inputs import (
     GripperHeightmap,
@@ -106,7 +106,14 @@ def _batch(config: FcnConfig, folders: list[Path], rng: np.random.Generator):
 
 def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
     """Train on the labelled scene folders, or resume the run OUT/checkpoint.pt holds, until
-    --steps or the budget; writes fcn.pt and summary.json to `out`."""
+    --steps or the budget; writes fcn.pt and summary.json to `out`. Refuses, before it
+    starts, scenes that lack the end effector's annotations."""
+    unlabelled = [f for f in folders if getattr(read_labels_spec(f), config.effector) is None]
+    if unlabelled:
+        raise ValueError(
+            f"{unlabelled[0]}: no {config.effector} annotations in its labels.json "
+            f"({len(unlabelled)} of the {len(folders)} scenes lack them)"
+        )
     if config.threads:
         torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
