@@ -228,6 +228,18 @@ def test_graspd_train_fcn_trains_into_the_folder_the_benchmark_reads(tiny_datase
     assert main(["suction", "--data", str(tmp_path), "--out", str(out)]) == 2, "no train scenes"
 
 
+def test_an_fcn_run_from_before_the_labels_setting_reads_as_trained_on_the_papers(
+    tiny_dataset, tmp_path
+):
+    folders = folders_by_split(tiny_dataset)["train"]
+    train_fcn(FcnConfig(effector="suction", steps=1, scale=0.25), folders, tmp_path / "run")
+    assert load_fcn(tmp_path / "run")[0].labels == "scene"
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    del summary["config"]["labels"]
+    (tmp_path / "run" / "summary.json").write_text(json.dumps(summary))
+    assert load_fcn(tmp_path / "run")[0].labels == "paper"
+
+
 def test_an_fcn_is_not_trained_on_scenes_without_its_end_effectors_annotations(
     tiny_dataset, tmp_path
 ):

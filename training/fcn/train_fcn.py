@@ -208,8 +208,10 @@ def _save(path: Path, state: dict) -> None:
 
 
 def load_fcn(out: Path) -> tuple[FcnConfig, TwoStreamFCN]:
+    """A trained FCN run's settings and network, in eval mode. A run from before the labels
+    were a setting learned from the paper's."""
     summary = json.loads((out / "summary.json").read_text())
-    config = FcnConfig.model_validate(summary["config"])
+    config = FcnConfig.model_validate({"labels": "paper", **summary["config"]})
     model = TwoStreamFCN(config.depth)
     model.load_state_dict(torch.load(out / "fcn.pt", weights_only=True))
     return config, model.eval()
