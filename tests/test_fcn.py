@@ -228,6 +228,21 @@ def test_graspd_train_fcn_trains_into_the_folder_the_benchmark_reads(tiny_datase
     assert main(["suction", "--data", str(tmp_path), "--out", str(out)]) == 2, "no train scenes"
 
 
+def test_the_benchmark_refuses_an_fcn_folder_that_holds_another_run(tiny_dataset, tmp_path, capsys):
+    """A stopped run (its checkpoint, no network yet) at another input scale than the
+    benchmark would train: refused with the folder named, not resumed as another run."""
+    from training.cli.graspd_eval import main
+
+    run = tmp_path / "fcn" / "suction-r18"
+    folders = folders_by_split(tiny_dataset)["train"]
+    train_fcn(FcnConfig(effector="suction", steps=1, scale=0.25), folders, run)
+    (run / "fcn.pt").unlink()
+    argv = ["benchmark", "--data", str(tiny_dataset), "--fcn", str(tmp_path / "fcn")]
+    argv += ["--fcn-steps", "2", "2", "--out", str(tmp_path / "docs")]
+    assert main(argv) == 2
+    assert f"{run / 'checkpoint.pt'} is a run with other settings" in capsys.readouterr().err
+
+
 def test_an_fcn_run_from_before_the_labels_setting_reads_as_trained_on_the_papers(
     tiny_dataset, tmp_path
 ):

@@ -250,7 +250,12 @@ def _run_benchmark(args: argparse.Namespace) -> int:
         out=args.out,
         labels=args.labels,
     )
-    print(f"wrote {run_benchmark(config)}")
+    try:
+        path = run_benchmark(config)
+    except ValueError as exc:  # an FCN run folder that holds another run
+        print(f"graspd-eval benchmark: {exc}", file=sys.stderr)
+        return EXIT_REFUSED
+    print(f"wrote {path}")
     return 0
 
 
