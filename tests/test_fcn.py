@@ -195,9 +195,9 @@ def test_whole_scene_labels_make_every_pixel_that_shows_no_part_bad(tiny_dataset
 
 
 def test_a_stopped_fcn_run_resumes_to_the_weights_of_one_unbroken_run(tiny_dataset, tmp_path):
-    """Three steps, then the same command for six: the network, the losses and the time spent
-    are those of one run of six steps (the batches drawn on from the same random state); a
-    run with other settings in that folder is refused."""
+    """Three steps, then the same command for six: the network and the losses are those of
+    one run of six steps (the batches drawn on from the same random state), and both sittings
+    are recorded; a run with other settings in that folder is refused."""
     folders = folders_by_split(tiny_dataset)["train"]
     settings = {"effector": "suction", "scale": 0.25, "checkpoint_every": 2}
     whole = train_fcn(FcnConfig(steps=6, **settings), folders, tmp_path / "whole")
