@@ -47,14 +47,18 @@ class Progress:
         made = self.done - self.start_done
         rate = f"{elapsed / made:5.2f} s each" if made else "   -- s each"
         left = (self.total - self.done) * elapsed / made if made else 0.0
-        eta = f"{int(left // 60):d}:{int(left % 60):02d} left" if made else ""
+        eta = f"{_clock(left)} left" if made else ""
         if self.budget_s is not None:
             budget_left = max(self.budget_s - self.spent_s - elapsed, 0.0)
             if not made or budget_left < left:
                 fraction = min((self.spent_s + elapsed) / self.budget_s, 1.0)
-                left = budget_left
-                eta = f"{int(left // 60):d}:{int(left % 60):02d} of the budget left"
+                eta = f"{_clock(budget_left)} of the budget left"
         bar = "#" * int(30 * fraction) + "-" * (30 - int(30 * fraction))
         line = f"\r[{bar}] {self.done}/{self.total} {self.what}  {rate}  {eta}"
         self.stream.write(line.ljust(80))
         self.stream.flush()
+
+
+def _clock(seconds: float) -> str:
+    """Seconds as minutes:seconds."""
+    return f"{int(seconds // 60):d}:{int(seconds % 60):02d}"

@@ -237,6 +237,7 @@ def _benchmark_parser(sub: argparse._SubParsersAction) -> None:
 
 def _run_benchmark(args: argparse.Namespace) -> int:
     from training.eval.gcn_vs_fcn import BenchmarkConfig, run_benchmark
+    from training.fcn.train_fcn import FcnRefusedError
 
     config = BenchmarkConfig(
         data=args.data,
@@ -252,7 +253,7 @@ def _run_benchmark(args: argparse.Namespace) -> int:
     )
     try:
         path = run_benchmark(config)
-    except ValueError as exc:  # an FCN run folder that holds another run
+    except FcnRefusedError as exc:
         print(f"graspd-eval benchmark: {exc}", file=sys.stderr)
         return EXIT_REFUSED
     print(f"wrote {path}")

@@ -33,6 +33,13 @@ from training.fcn.two_stream_fcn import TwoStreamFCN, parameters
 from training.progress import Progress
 
 IGNORE = -100
+
+
+class FcnRefusedError(ValueError):
+    """train_fcn will not train: its folder holds a run of other settings, or scenes lack the
+    end effector's annotations. The message names the folder."""
+
+
 CHECKPOINT = "checkpoint.pt"
 """A run's last saved state (network, optimizer, random states, steps, time spent)."""
 
@@ -110,7 +117,7 @@ def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
     starts, scenes that lack the end effector's annotations."""
     unlabelled = [f for f in folders if getattr(read_labels_spec(f), config.effector) is None]
     if unlabelled:
-        raise ValueError(
+        raise FcnRefusedError(
             f"{unlabelled[0]}: no {config.effector} annotations in its labels.json "
             f"({len(unlabelled)} of the {len(folders)} scenes lack them)"
         )
@@ -125,7 +132,7 @@ def train_fcn(config: FcnConfig, folders: list[Path], out: Path) -> dict:
     if checkpoint.exists():
         state = torch.load(checkpoint, weights_only=False)
         if _identity(state["config"]) != _identity(config.model_dump()):
-            raise ValueError(f"{checkpoint} is a run with other settings; use another folder")
+            raise FcnRefusedError(f"{checkpoint} is a run with other settings; use another folder")
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         rng.bit_generator.state = state["numpy_rng"]
