@@ -128,3 +128,17 @@ def test_gripper_baseline_grips_across_a_narrow_box_not_along_it():
     assert scores[4, 0] == 0.0  # closing along x: 100 mm does not fit the 70 mm opening
     np.testing.assert_array_equal(scores[:8], scores[8:])
     assert (scores[:, 1] == 0).all()  # the floor is no grasp
+
+
+def test_the_precision_chart_keeps_a_long_legend_inside_its_frame():
+    """A series name longer than the legend's old fixed width is drawn whole, left of the right
+    margin, not cut at the image's edge."""
+    from training.eval.charts import line_chart
+
+    name = "hybrid: GCN fast x baseline, as the service scores by default"
+    image = line_chart({name: ([1, 50], [0.2, 0.1])}, "t", "x", "y", size=(640, 420))
+    right, top = 20, 36  # line_chart's right margin and the plot's top row
+    beyond = image[top + 1 : top + 30, 640 - right + 4 :]
+    assert (beyond == 255).all()
+    legend = image[top + 1 : top + 30, 60 : 640 - right]
+    assert (legend != 255).any(axis=2).sum() > 100  # the name is drawn

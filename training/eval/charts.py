@@ -18,7 +18,8 @@ def line_chart(
     size: tuple[int, int] = (640, 420),
 ) -> np.ndarray:
     """A plain line chart (x, y per named series), y from 0 to 1, like the paper's precision
-    plots; None and NaN points are left out."""
+    plots; None and NaN points are left out. The legend sits at the top right, as wide as its
+    longest name."""
     width, height = size
     left, right, top, bottom = 60, 20, 36, 56
     image = Image.new("RGB", size, (255, 255, 255))
@@ -43,14 +44,18 @@ def line_chart(
     draw.text((left, 10), title, fill=(0, 0, 0), font=font)
     draw.text((width // 2 - 60, height - 24), x_label, fill=(0, 0, 0), font=font)
     draw.text((6, top - 16), y_label, fill=(0, 0, 0), font=font)
-    for i, (name, (xs, ys)) in enumerate(series.items()):
+    for i, (xs, ys) in enumerate(series.values()):
         color = PALETTE[i % len(PALETTE)]
         points = [at(x, y) for x, y in zip(xs, ys, strict=True) if y is not None and np.isfinite(y)]
         if len(points) > 1:
             draw.line(points, fill=color, width=2)
         for px, py in points:
             draw.ellipse([px - 3, py - 3, px + 3, py + 3], fill=color)
-        draw.text((width - right - 170, top + 8 + 14 * i), f"-- {name}", fill=color, font=font)
+    labels = [f"-- {name}" for name in series]
+    widest = max((draw.textlength(label, font=font) for label in labels), default=0.0)
+    legend_x = max(left + 8, width - right - 8 - widest)
+    for i, label in enumerate(labels):
+        draw.text((legend_x, top + 8 + 14 * i), label, fill=PALETTE[i % len(PALETTE)], font=font)
     return np.asarray(image)
 
 
