@@ -276,3 +276,47 @@ def test_graspd_train_names_a_broken_labels_file_instead_of_failing(tiny_dataset
     argv = ["suction", "--data", str(data), "--out", str(tmp_path / "run"), "--steps", "1"]
     assert main([*argv, "--points", "256"]) == 2
     assert str(broken) in capsys.readouterr().err
+
+
+def test_colour_jitter_alters_only_the_colours_alike_for_every_point(tiny_dataset):
+    """With colour_augment=jitter a batch is the unjittered batch (same generator seed) with
+    only its rgb columns changed, each sample's colours one channel order times one gain per
+    channel (or greyed), clipped to [0, 1]; the labels are the same. The card names it."""
+    import numpy as np
+
+    from service.core.config import PipelineConfig
+    from training.data.cache import cached_scenes
+    from training.data.dataset import scene_folders
+    from training.gcn.train_gcn import jitter_colours, training_batch
+
+    folders = [f for f, split in scene_folders(tiny_dataset) if split == "train"]
+    scenes = cached_scenes(folders, tiny_dataset / "cache", PipelineConfig())
+    plain = TrainConfig(effector="suction", batch=4, points=256)
+    jittered = plain.model_copy(update={"colour_augment": "jitter"})
+    xp, yp = training_batch(scenes, plain, np.random.default_rng(3))
+    xj, yj = training_batch(scenes, jittered, np.random.default_rng(3))
+    assert torch.equal(yp, yj)
+    rgb = slice(3, 6)
+    torch.testing.assert_close(xj[..., :3], xp[..., :3], rtol=0, atol=0)
+    torch.testing.assert_close(xj[..., 6:], xp[..., 6:], rtol=0, atol=0)
+    assert not torch.equal(xj[..., rgb], xp[..., rgb])
+    assert float(xj[..., rgb].min()) >= 0.0 and float(xj[..., rgb].max()) <= 1.0
+
+    colours = np.random.default_rng(0).uniform(0.0, 1.0, size=(500, 3))
+    outcomes = [jitter_colours(colours, np.random.default_rng(seed)) for seed in range(50)]
+    greyed = [o for o in outcomes if np.allclose(o, o[:, :1])]
+    assert 0 < len(greyed) < len(outcomes)
+    for out in outcomes:
+        if any(out is g for g in greyed):
+            continue
+        fits = []
+        for order in itertools.permutations(range(3)):
+            moved = colours[:, list(order)]
+            gain = np.median(out / moved, axis=0)
+            fits.append(np.abs(np.clip(moved * gain, 0.0, 1.0) - out).max())
+        assert min(fits) < 1e-6
+
+    from training.gcn.shipping import deviations
+
+    assert "colour jitter" in " ".join(deviations(jittered, "fast"))
+    assert "colour jitter" not in " ".join(deviations(plain, "fast"))

@@ -57,6 +57,9 @@ def deviations(config: TrainConfig, model_variant: str) -> list[str]:
     if config.class_weights == "balanced":
         out.append("class-balanced loss: good and bad points weigh the same in total "
                    "(paper: unweighted)")  # fmt: skip
+    if config.colour_augment == "jitter":
+        out.append("colour jitter: each sample's channels reordered, scaled and at times "
+                   "greyed (paper: colours as captured)")  # fmt: skip
     return out
 
 

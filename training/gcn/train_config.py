@@ -21,6 +21,9 @@ GripperLabels = Literal["lines", "dense"]
 (training.data.dense_labels; generated scenes only)."""
 ClassWeights = Literal["none", "balanced"]
 """The loss's class weights: equal, or good and bad points weighing the same in total."""
+ColourAugment = Literal["none", "jitter"]
+"""Each training sample's colours as they are, or altered at random (training.gcn.train_gcn:
+jitter_colours), so that a part's colour cannot stand for the part."""
 
 
 class TrainConfig(BaseModel):
@@ -89,6 +92,12 @@ class TrainConfig(BaseModel):
         description="loss: none = every labelled point the same; balanced = each class "
         "weighted by the inverse of its share of the training split's labelled points (good "
         "points are ~3 % of suction and <1 % of gripper labels)",
+    )
+    colour_augment: ColourAugment = Field(
+        "none",
+        description="none = colours as rendered; jitter = each sample's colour channels "
+        "reordered, scaled and now and then greyed at random (parts of colours the training "
+        "split lacks)",
     )
     preprocess: PreprocessConfig = Field(
         default_factory=PreprocessConfig,

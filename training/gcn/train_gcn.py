@@ -59,12 +59,35 @@ def to_model_classes(labels: np.ndarray) -> np.ndarray:
     return out
 
 
+COLOUR_GAIN = (0.6, 1.4)
+"""jitter_colours: the range of each channel's random gain."""
+GREY_SHARE = 0.2
+"""jitter_colours: the share of samples whose colours are greyed."""
+
+
+def jitter_colours(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(M, 3) colours in [0, 1] of one sample, altered alike for all its points: the channels
+    in a random order, each scaled by a gain in COLOUR_GAIN, and greyed (each point its
+    channels' mean) in GREY_SHARE of samples; clipped to [0, 1]."""
+    out = rgb[:, rng.permutation(3)] * rng.uniform(*COLOUR_GAIN, size=3)
+    if rng.random() < GREY_SHARE:
+        out = np.repeat(out.mean(axis=1, keepdims=True), 3, axis=1)
+    return np.clip(out, 0.0, 1.0)
+
+
 def features(
-    scene: CachedScene, sample: np.ndarray, effector: str, rotation: int | None, angle: float
+    scene: CachedScene,
+    sample: np.ndarray,
+    effector: str,
+    rotation: int | None,
+    angle: float,
+    colours: np.ndarray | None = None,
 ) -> np.ndarray:
     """(M, 9) suction features [xyz, rgb, normal] turned by `angle` about z, or (M, 6) gripper
-    features [xyz, rgb] of gripper rotation `rotation`."""
+    features [xyz, rgb] of gripper rotation `rotation`; `colours` (M, 3) in place of the
+    scene's."""
     xyz, rgb, normals = scene.points_bin[sample], scene.colors[sample], scene.normals_bin[sample]
+    rgb = rgb if colours is None else colours
     if effector == "suction":
         R = rotation_z(angle)
         return point_features(xyz @ R.T, rgb, normals @ R.T, SUCTION_FEATURES)
@@ -77,17 +100,23 @@ def training_batch(
     """A batch of fresh samples: (B, M, C) features and (B, M) output-channel labels, or
     (B, M, 16) for the multi-angle head. The multi-angle head sees the cloud turned to a random
     one of the 16 rotations with its labels shifted to match: exact, since the angles are
-    22.5 degrees apart."""
+    22.5 degrees apart. Colour jitter draws from its own generator (seeded by the sample's
+    seed), so the batch's clouds, angles and labels are those of an unjittered run."""
     xs, ys = [], []
     for _ in range(config.batch_size()):
         scene = scenes[int(rng.integers(len(scenes)))]
-        sample, _ = sample_indices(len(scene.points_bin), config.points, int(rng.integers(2**31)))
+        seed = int(rng.integers(2**31))
+        sample, _ = sample_indices(len(scene.points_bin), config.points, seed)
+        colours = None
+        if config.colour_augment == "jitter":
+            colours = jitter_colours(scene.colors[sample], np.random.default_rng([seed, 1]))
         if config.effector == "suction":
-            x = features(scene, sample, "suction", None, float(rng.uniform(0, 2 * np.pi)))
+            angle = float(rng.uniform(0, 2 * np.pi))
+            x = features(scene, sample, "suction", None, angle, colours)
             y = scene.suction[sample]
         else:
             k = int(rng.integers(GRIPPER_ANGLES))
-            x = features(scene, sample, "gripper", k, 0.0)
+            x = features(scene, sample, "gripper", k, 0.0, colours)
             labels = gripper_training_labels(scene, config)
             if config.head == "multi-angle":
                 shifted = (np.arange(GRIPPER_ANGLES) + k) % GRIPPER_ANGLES
