@@ -304,11 +304,9 @@ def test_colour_jitter_alters_only_the_colours_alike_for_every_point(tiny_datase
 
     colours = np.random.default_rng(0).uniform(0.0, 1.0, size=(500, 3))
     outcomes = [jitter_colours(colours, np.random.default_rng(seed)) for seed in range(50)]
-    greyed = [o for o in outcomes if np.allclose(o, o[:, :1])]
-    assert 0 < len(greyed) < len(outcomes)
-    for out in outcomes:
-        if any(out is g for g in greyed):
-            continue
+    greyed = [np.allclose(out, out[:, :1]) for out in outcomes]
+    assert 0 < sum(greyed) < len(outcomes)
+    for out in (out for out, grey in zip(outcomes, greyed, strict=True) if not grey):
         fits = []
         for order in itertools.permutations(range(3)):
             moved = colours[:, list(order)]

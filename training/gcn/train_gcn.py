@@ -86,8 +86,8 @@ def features(
     """(M, 9) suction features [xyz, rgb, normal] turned by `angle` about z, or (M, 6) gripper
     features [xyz, rgb] of gripper rotation `rotation`; `colours` (M, 3) in place of the
     scene's."""
-    xyz, rgb, normals = scene.points_bin[sample], scene.colors[sample], scene.normals_bin[sample]
-    rgb = rgb if colours is None else colours
+    xyz, normals = scene.points_bin[sample], scene.normals_bin[sample]
+    rgb = scene.colors[sample] if colours is None else colours
     if effector == "suction":
         R = rotation_z(angle)
         return point_features(xyz @ R.T, rgb, normals @ R.T, SUCTION_FEATURES)
